@@ -1,0 +1,1 @@
+"""One module per ``cass`` subcommand (see :mod:`cass.cli`)."""

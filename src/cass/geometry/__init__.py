@@ -1,0 +1,1 @@
+"""Geometry in numpy: rotations, similarity transforms, the pinhole camera, alignment, boxes."""
