@@ -14,6 +14,7 @@ import trimesh
 
 from cass.categories import Category
 from cass.geometry.rotations import rotation_about_y
+from cass.render.textures import random_texture
 from cass.shapes.mesh import Shape
 
 __all__ = [
@@ -98,39 +99,39 @@ def _solid(mesh: trimesh.Trimesh, key: str, color, specular: float) -> Shape:
 
 
 def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
-    """Table (top, legs), floor and walls, each with a random material."""
+    """Table (top, legs), floor and walls, each with a random textured material.
+
+    Returns:
+        ``[(shape, render options)]``, the table's half extents ``(x, z)`` and its height.
+    """
     w, d = rng.uniform(*cfg.table_size), rng.uniform(*cfg.table_size) * 0.7
     height = rng.uniform(*cfg.table_height)
     thick = rng.uniform(0.025, 0.05)
     parts = []
+
+    def add(mesh, name, kinds, scale, specular, tint=(1.0, 1.0, 1.0)):
+        opts = {"texture": random_texture(rng, kinds), "texture_scale": scale} if kinds else {}
+        parts.append((_solid(mesh, f"{key}/{name}", tint, specular), opts))
+
     top = trimesh.creation.box((w, thick, d))
     top.apply_translation((0, -thick / 2, 0))
-    wood = rng.random() < 0.5
-    base = rng.uniform(0.25, 0.85, 3) * (np.array([1.0, 0.8, 0.6]) if wood else 1.0)
-    top_opts = {
-        "pattern": 1 if wood else int(rng.choice([0, 3, 2])),
-        "pattern_color": tuple(np.clip(base * rng.uniform(0.5, 0.85), 0, 1)),
-        "pattern_scale": float(rng.uniform(2.0, 8.0)),
-    }
-    parts.append((_solid(top, f"{key}/table", base, rng.uniform(0.0, 0.4)), top_opts))
+    add(top, "table", ("wood", "wood", "mottled", "tiles", "plain"), rng.uniform(0.3, 1.5),
+        rng.uniform(0.0, 0.4))
     leg_color = rng.uniform(0.1, 0.6, 3)
     for sx in (-1, 1):
         for sz in (-1, 1):
             leg = trimesh.creation.box((0.05, height - thick, 0.05))
             leg.apply_translation((sx * (w / 2 - 0.06), -thick - (height - thick) / 2,
                                    sz * (d / 2 - 0.06)))
-            parts.append((_solid(leg, f"{key}/leg{sx}{sz}", leg_color, 0.2), {}))
+            add(leg, f"leg{sx}{sz}", (), 1.0, 0.2, leg_color)
     room = rng.uniform(3.0, 5.0)
     floor = trimesh.creation.box((2 * room, 0.02, 2 * room))
     floor.apply_translation((0, -height - 0.01, 0))
-    floor_color = rng.uniform(0.2, 0.7, 3)
-    parts.append((_solid(floor, f"{key}/floor", floor_color, 0.1), {
-        "pattern": int(rng.choice([2, 3, 1])),
-        "pattern_color": tuple(floor_color * 0.7),
-        "pattern_scale": float(rng.uniform(1.5, 4.0)),
-    }))
-    wall_color = rng.uniform(0.5, 0.95, 3)
+    add(floor, "floor", ("tiles", "wood", "mottled"), rng.uniform(0.2, 1.0), 0.1)
     wall_h = 2.8
+    wall_kinds = ("plain", "stripes", "mottled")
+    wall_texture = random_texture(rng, wall_kinds)
+    wall_scale = rng.uniform(0.2, 0.8)
     for axis in (0, 2):
         for sign in (-1, 1):
             ext = [2 * room, wall_h, 2 * room]
@@ -139,11 +140,8 @@ def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
             off = [0.0, -height + wall_h / 2, 0.0]
             off[axis] = sign * room
             wall.apply_translation(off)
-            parts.append((_solid(wall, f"{key}/wall{axis}{sign}", wall_color, 0.0), {
-                "pattern": int(rng.choice([0, 3, 4])),
-                "pattern_color": tuple(wall_color * rng.uniform(0.7, 0.95)),
-                "pattern_scale": float(rng.uniform(0.5, 3.0)),
-            }))
+            parts.append((_solid(wall, f"{key}/wall{axis}{sign}", (1.0, 1.0, 1.0), 0.0),
+                          {"texture": wall_texture, "texture_scale": wall_scale}))
     return parts, (w / 2, d / 2), height
 
 
@@ -214,14 +212,12 @@ def make_scene(
         T[:3, :3] = R
         T[:3, 3] = (x, lift, z)
         placed.append(PlacedObject(shape, cat.id if annotated else 0, T, len(placed) + 1))
-    n_lights = int(rng.integers(1, 4))
-    lights = []
-    for _ in range(n_lights):
+    lights = []  # a key light and a fill light, of random placement, colour and strength
+    for strength in (rng.uniform(0.8, 1.4), rng.uniform(0.1, 0.7)):
         pos = np.array([rng.uniform(-1.5, 1.5), rng.uniform(0.6, 2.0), rng.uniform(-1.5, 1.5)])
         temp = rng.uniform(0.0, 1.0)  # warm .. cool white
-        color = np.array([1.0, 0.92 + 0.08 * temp, 0.8 + 0.2 * temp]) * rng.uniform(0.5, 1.1)
-        lights.append((pos, color / n_lights ** 0.5))
-    ambient = np.full(3, rng.uniform(0.15, 0.4)) * rng.uniform(0.9, 1.1, 3)
+        lights.append((pos, np.array([1.0, 0.92 + 0.08 * temp, 0.8 + 0.2 * temp]) * strength))
+    ambient = np.full(3, rng.uniform(0.25, 0.5)) * rng.uniform(0.9, 1.1, 3)
     anchors = [o.T_world_obj[:3, 3] for o in placed if o.class_id > 0] or [np.zeros(3)]
     focus = np.mean(anchors, axis=0)
     focus[1] = 0.03

@@ -9,7 +9,7 @@ from cass.datasets.record import FrameRecord
 from cass.datasets.scene import Scene
 from cass.geometry.projection import Intrinsics
 from cass.geometry.transforms import invert_srt
-from cass.render.noise import DepthNoise, apply_depth_noise
+from cass.render.noise import DepthNoise, apply_depth_noise, gaussian_noise
 from cass.render.renderer import Light, Renderer, RenderItem
 from cass.shapes.mesh import PART_HANDLE
 
@@ -21,7 +21,7 @@ MIN_VISIBLE_PIXELS = 64  # smaller instances are dropped from the annotation and
 def _camera_noise(color: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Slight optical blur and sensor noise on the colour image."""
     img = cv2.GaussianBlur(color, (0, 0), rng.uniform(0.4, 0.8)).astype(np.float32)
-    img += rng.normal(0.0, rng.uniform(1.0, 3.0), img.shape).astype(np.float32)
+    img += gaussian_noise(img.shape, rng) * np.float32(rng.uniform(1.0, 3.0))
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
 
@@ -46,10 +46,11 @@ def render_frame(
         noise: depth-sensor model, or ``None`` for perfect depth (and a clean colour image).
     """
     T_cam_world = invert_srt(T_world_cam)
-    items = [RenderItem(shape, T_cam_world, **opts) for shape, opts in scene.background]
-    for obj in scene.objects:
-        items.append(RenderItem(obj.shape, T_cam_world @ obj.T_world_obj, obj.instance_id,
-                                nocs=obj.class_id > 0))
+    # objects first, then table, floor, walls: front to back, so the depth test rejects
+    # hidden background fragments before shading them
+    items = [RenderItem(obj.shape, T_cam_world @ obj.T_world_obj, obj.instance_id,
+                        nocs=obj.class_id > 0) for obj in scene.objects]
+    items += [RenderItem(shape, T_cam_world, **opts) for shape, opts in scene.background]
     lights = [Light(T_cam_world[:3, :3] @ p + T_cam_world[:3, 3], c)
               for p, c in scene.lights_world]
     raw = renderer.render(items, lights, scene.ambient)
@@ -67,8 +68,8 @@ def render_frame(
 
     coord = np.where(raw.nocs_valid[..., None] & (mask[..., None] > 0), raw.nocs, 0.0)
     color = raw.color if noise is None else _camera_noise(raw.color, rng)
-    depth = raw.depth if noise is None else apply_depth_noise(raw.depth, raw.color,
-                                                              intrinsics.K, rng, noise)
+    depth = raw.depth if noise is None else apply_depth_noise(
+        raw.depth, raw.color, intrinsics.K, rng, noise, incidence=raw.incidence)
     RTs, scales, handles, bboxes = [], [], [], []
     for obj in rows:
         size = obj.shape.size

@@ -17,7 +17,7 @@ from cass.shapes.mesh import Shape
 
 __all__ = ["Renderer", "RenderItem", "Light", "Frame", "opencv_projection", "vertex_normals"]
 
-MAX_LIGHTS = 4
+MAX_LIGHTS = 2  # must match the shader's constant
 ID_PART_BITS = 16  # the id target holds instance_id * 16 + part
 
 
@@ -38,18 +38,18 @@ class RenderItem:
         T_cam_obj: ``(4, 4)`` rigid transform object -> camera (OpenCV), metres.
         instance_id: > 0 for objects that get ids in the mask (1..254); 0 for background.
         nocs: whether the object writes NOCS coordinates (annotated categories only).
-        pattern: procedural texture (0 none, 1 wood, 2 tiles, 3 mottled, 4 stripes).
-        pattern_color: second colour of the pattern, RGB in [0, 1].
-        pattern_scale: repetitions per metre of the pattern.
+        texture: optional ``(S, S, 3)`` uint8 RGB albedo, mapped planarly (by the dominant
+            axis of the object-space normal) and multiplied with the vertex colours;
+            uploaded once per ``shape.key``.
+        texture_scale: texture repeats per metre.
     """
 
     shape: Shape
     T_cam_obj: np.ndarray
     instance_id: int = 0
     nocs: bool = False
-    pattern: int = 0
-    pattern_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    pattern_scale: float = 1.0
+    texture: np.ndarray | None = None
+    texture_scale: float = 1.0
 
 
 @dataclass
@@ -59,6 +59,7 @@ class Frame:
     Attributes:
         color: ``(H, W, 3)`` uint8 RGB.
         depth: ``(H, W)`` float32 metric z; 0 where nothing was drawn.
+        incidence: ``(H, W)`` float32 |cos| of the angle between surface normal and view ray.
         instance: ``(H, W)`` int32 instance id; 0 = none.
         part: ``(H, W)`` int32 part label of the instance pixel.
         nocs: ``(H, W, 3)`` float32 NOCS coordinates in [-0.5, 0.5].
@@ -67,6 +68,7 @@ class Frame:
 
     color: np.ndarray
     depth: np.ndarray
+    incidence: np.ndarray
     instance: np.ndarray
     part: np.ndarray
     nocs: np.ndarray
@@ -127,13 +129,15 @@ class Renderer:
         size = (self.width, self.height)
         self._targets = [
             self.ctx.renderbuffer(size, 4, dtype="f1"),
-            self.ctx.renderbuffer(size, 1, dtype="f4"),
+            self.ctx.renderbuffer(size, 2, dtype="f4"),
             self.ctx.renderbuffer(size, 1, dtype="i4"),
-            self.ctx.renderbuffer(size, 4, dtype="f4"),
+            self.ctx.renderbuffer(size, 4, dtype="f2"),  # NOCS: 11-bit mantissa is ample
         ]
         self.fbo = self.ctx.framebuffer(self._targets, self.ctx.depth_renderbuffer(size))
         self.projection = opencv_projection(self.K, self.width, self.height, near, far)
         self._meshes: dict[str, object] = {}
+        self._textures: dict[str, object] = {}
+        self.program["albedo_map"].value = 0
 
     def _vao(self, shape: Shape):
         vao = self._meshes.get(shape.key)
@@ -155,10 +159,21 @@ class Renderer:
             self._meshes[shape.key] = vao
         return vao
 
+    def _texture(self, key: str, image: np.ndarray):
+        tex = self._textures.get(key)
+        if tex is None:
+            img = np.ascontiguousarray(image, dtype=np.uint8)
+            tex = self.ctx.texture((img.shape[1], img.shape[0]), 3, img.tobytes())
+            tex.repeat_x = tex.repeat_y = True
+            tex.build_mipmaps()
+            self._textures[key] = tex
+        return tex
+
     def forget(self, prefix: str = "") -> None:
-        """Release the uploaded meshes whose ``Shape.key`` starts with ``prefix`` (all: "")."""
-        for key in [k for k in self._meshes if k.startswith(prefix)]:
-            self._meshes.pop(key).release()
+        """Release the meshes/textures whose ``Shape.key`` starts with ``prefix`` (all: "")."""
+        for cache in (self._meshes, self._textures):
+            for key in [k for k in cache if k.startswith(prefix)]:
+                cache.pop(key).release()
 
     def render(self, items: list[RenderItem], lights: list[Light],
                ambient: np.ndarray) -> Frame:
@@ -170,7 +185,6 @@ class Renderer:
         prog = self.program
         prog["projection"].write(self.projection.T.astype("f4").tobytes())
         prog["ambient"].value = tuple(float(a) for a in ambient)
-        prog["n_lights"].value = len(lights)
         pos = np.zeros((MAX_LIGHTS, 3), "f4")
         col = np.zeros((MAX_LIGHTS, 3), "f4")
         for i, light in enumerate(lights):
@@ -182,9 +196,10 @@ class Renderer:
             prog["T_cam_obj"].write(np.asarray(item.T_cam_obj, "f4").T.tobytes())
             prog["instance_id"].value = int(item.instance_id)
             prog["nocs_scale"].value = float(1.0 / np.linalg.norm(size)) if item.nocs else 0.0
-            prog["pattern"].value = int(item.pattern)
-            prog["pattern_color"].value = tuple(float(c) for c in item.pattern_color)
-            prog["pattern_scale"].value = float(item.pattern_scale)
+            prog["textured"].value = item.texture is not None
+            if item.texture is not None:
+                self._texture(item.shape.key, item.texture).use(0)
+                prog["texture_scale"].value = float(item.texture_scale)
             self._vao(item.shape).render()
         return self._read()
 
@@ -197,15 +212,16 @@ class Renderer:
             return arr.reshape(h, w, components)[::-1]  # GL rows are bottom-up
 
         color = read(0, 3, "f1")
-        depth = read(1, 1, "f4")[..., 0]
+        depth_cos = read(1, 2, "f4")
         ids = read(2, 1, "i4")[..., 0]
-        nocs = read(3, 4, "f4")
+        nocs = read(3, 4, "f2")
         return Frame(
             color=np.ascontiguousarray(color),
-            depth=np.ascontiguousarray(depth),
+            depth=np.ascontiguousarray(depth_cos[..., 0]),
+            incidence=np.ascontiguousarray(depth_cos[..., 1]),
             instance=ids // ID_PART_BITS,
             part=ids % ID_PART_BITS,
-            nocs=np.ascontiguousarray(nocs[..., :3]),
+            nocs=nocs[..., :3].astype(np.float32),
             nocs_valid=nocs[..., 3] > 0.5,
         )
 

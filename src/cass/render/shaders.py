@@ -14,6 +14,7 @@ out vec3 v_cam;
 out vec3 v_normal;
 out vec3 v_color;
 out vec3 v_obj;
+out vec3 v_obj_normal;
 out float v_specular;
 flat out int v_part;
 void main() {
@@ -22,6 +23,7 @@ void main() {
     v_normal = mat3(T_cam_obj) * in_normal;
     v_color = in_color;
     v_obj = in_position;
+    v_obj_normal = in_normal;
     v_specular = in_specular;
     v_part = in_part;
     gl_Position = projection * p;
@@ -30,61 +32,32 @@ void main() {
 
 FRAGMENT = """
 #version 330
-const int MAX_LIGHTS = 4;
+const int MAX_LIGHTS = 2;  // a compile-time bound: dynamic loops are slow on llvmpipe
 uniform int instance_id;     // 0 = not an annotated instance (table, walls)
 uniform float nocs_scale;   // 0: no NOCS map for this object (distractors)
-uniform int pattern;         // 0 none, 1 wood, 2 tiles, 3 mottled, 4 stripes
-uniform vec3 pattern_color;
-uniform float pattern_scale;
+uniform bool textured;      // planar-mapped albedo texture (background surfaces)
+uniform sampler2D albedo_map;
+uniform float texture_scale; // texture repeats per metre
 uniform vec3 ambient;
-uniform int n_lights;
 uniform vec3 light_pos[MAX_LIGHTS];   // camera frame
 uniform vec3 light_color[MAX_LIGHTS];
 in vec3 v_cam;
 in vec3 v_normal;
 in vec3 v_color;
 in vec3 v_obj;
+in vec3 v_obj_normal;
 in float v_specular;
 flat in int v_part;
 layout(location = 0) out vec4 out_color;
-layout(location = 1) out float out_depth;
+layout(location = 1) out vec2 out_depth;  // metric z, |cos| of the incidence angle
 layout(location = 2) out int out_id;
 layout(location = 3) out vec4 out_nocs;
 
-float hash(vec3 p) {
-    p = fract(p * 0.3183099 + vec3(0.1, 0.2, 0.3));
-    p *= 17.0;
-    return fract(p.x * p.y * p.z * (p.x + p.y + p.z));
-}
-float value_noise(vec3 x) {
-    vec3 i = floor(x);
-    vec3 f = fract(x);
-    f = f * f * (3.0 - 2.0 * f);
-    return mix(mix(mix(hash(i), hash(i + vec3(1, 0, 0)), f.x),
-                   mix(hash(i + vec3(0, 1, 0)), hash(i + vec3(1, 1, 0)), f.x), f.y),
-               mix(mix(hash(i + vec3(0, 0, 1)), hash(i + vec3(1, 0, 1)), f.x),
-                   mix(hash(i + vec3(0, 1, 1)), hash(i + vec3(1, 1, 1)), f.x), f.y), f.z);
-}
-float fbm(vec3 x) {
-    return 0.5 * value_noise(x) + 0.25 * value_noise(2.03 * x) + 0.125 * value_noise(4.01 * x);
-}
 vec3 albedo() {
-    vec3 p = v_obj * pattern_scale;
-    if (pattern == 1) {
-        float grain = sin(p.x * 6.0 + 4.0 * fbm(p * vec3(0.6, 2.0, 2.0)));
-        return mix(v_color, pattern_color, 0.5 + 0.5 * grain);
-    } else if (pattern == 2) {
-        vec2 cell = floor(p.xz);
-        vec2 f = fract(p.xz);
-        float grout = step(0.94, max(f.x, f.y));
-        vec3 tile = mix(v_color, pattern_color, 0.35 * hash(vec3(cell, 0.0)));
-        return mix(tile, pattern_color * 0.6, grout);
-    } else if (pattern == 3) {
-        return mix(v_color, pattern_color, fbm(p));
-    } else if (pattern == 4) {
-        return mix(v_color, pattern_color, step(0.5, fract(p.y)));
-    }
-    return v_color;
+    if (!textured) return v_color;
+    vec3 a = abs(v_obj_normal);
+    vec2 uv = a.y > 0.5 ? v_obj.xz : (a.x > 0.5 ? v_obj.zy : v_obj.xy);
+    return v_color * texture(albedo_map, uv * texture_scale).rgb;
 }
 void main() {
     vec3 n = normalize(v_normal);
@@ -92,17 +65,19 @@ void main() {
     if (dot(n, view) < 0.0) n = -n;
     vec3 base = albedo();
     vec3 c = ambient * base;
-    for (int i = 0; i < n_lights; ++i) {
+    for (int i = 0; i < MAX_LIGHTS; ++i) {
         vec3 l = light_pos[i] - v_cam;
         float d2 = dot(l, l);
         l = normalize(l);
         float diff = max(dot(n, l), 0.0);
         vec3 h = normalize(l + view);
-        float spec = v_specular * pow(max(dot(n, h), 0.0), 48.0);
+        float sh = max(dot(n, h), 0.0);  // sh^32 by squaring: pow() is slow on llvmpipe
+        sh *= sh; sh *= sh; sh *= sh; sh *= sh; sh *= sh;
+        float spec = v_specular * sh;
         c += light_color[i] * (diff * base + spec) / (1.0 + 0.5 * d2);
     }
     out_color = vec4(clamp(c, 0.0, 1.0), 1.0);
-    out_depth = v_cam.z;
+    out_depth = vec2(v_cam.z, abs(dot(n, view)));
     out_id = instance_id > 0 ? instance_id * 16 + v_part : 0;
     out_nocs = (instance_id > 0 && nocs_scale > 0.0) ? vec4(v_obj * nocs_scale, 1.0) : vec4(0.0);
 }
