@@ -12,7 +12,6 @@ import functools
 import json
 import multiprocessing as mp
 import os
-import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -31,6 +30,7 @@ __all__ = ["GenerateConfig", "generate", "SPLITS", "DEFAULT_POOL"]
 SPLITS = ("train", "val", "test")
 SPLIT_INDEX = {s: i for i, s in enumerate(SPLITS)}
 DEFAULT_POOL = {"train": 200, "val": 20, "test": 20}
+DISTRACTOR_POOL = 100
 
 
 @dataclass(frozen=True)
@@ -109,15 +109,16 @@ def _worker_init() -> None:
 
 @functools.lru_cache(maxsize=4096)
 def _shape(category: str, seed: int):
-    from cass.shapes import make_shape
+    from cass.shapes.registry import make_shape
 
     return make_shape(category, seed)
 
 
-def _pool_seeds(category: str, split: str, n: int) -> list[int]:
-    from cass.shapes import instance_seeds
+@functools.lru_cache(maxsize=64)
+def _pool_seeds(split: str, n: int) -> tuple[int, ...]:
+    from cass.shapes.registry import instance_seeds
 
-    return list(instance_seeds(split, n, category=category))
+    return tuple(int(s) for s in instance_seeds(split, n))
 
 
 def _renderer(cfg: GenerateConfig):
@@ -137,7 +138,8 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
     """Render the missing frames of one scene; returns how many were written."""
     from cass.datasets.synthesis import render_frame
     from cass.render.noise import DepthNoise
-    from cass.shapes import sample_surface
+    from cass.shapes.registry import seed_of
+    from cass.shapes.sampling import sample_points
 
     todo = [f for f in range(cfg.frames_in_scene(scene_idx))
             if not frame_is_complete(cfg.out, cfg.split, scene_idx, f)]
@@ -145,19 +147,17 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
         return 0
     split_id = SPLIT_INDEX[cfg.split]
     categories = resolve(cfg.categories)
-    distractor_seeds = _pool_seeds("distractor", cfg.split, 50)
 
     def pick(category: str, rng: np.random.Generator):
-        seeds = distractor_seeds if category == "distractor" else _pool_seeds(
-            category, cfg.split, cfg.pool)
-        return _shape(category, int(seeds[int(rng.integers(len(seeds)))]))
+        seeds = _pool_seeds(cfg.split, DISTRACTOR_POOL if category == "distractor" else cfg.pool)
+        return _shape(category, seeds[int(rng.integers(len(seeds)))])
 
     rng = np.random.default_rng([cfg.seed, split_id, scene_idx])
     scene = make_scene(rng, categories, pick, cfg.scene, key=f"{cfg.split}/{scene_idx}")
     for obj in scene.objects:
         if obj.class_id > 0:
-            cloud_rng = np.random.default_rng([cfg.seed, zlib.crc32(obj.shape.key.encode())])
-            points = sample_surface(obj.shape, cfg.points, cloud_rng)
+            # the same cloud as shapes.canonical_clouds gives for this instance
+            points = sample_points(obj.shape, cfg.points, seed=seed_of(obj.shape.instance))
             write_model(cfg.out, cfg.split, obj.shape, points)
     renderer = _renderer(cfg)
     noise = DepthNoise() if cfg.noise else None

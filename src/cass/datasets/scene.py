@@ -141,7 +141,8 @@ def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
             off[axis] = sign * room
             wall.apply_translation(off)
             parts.append((_solid(wall, f"{key}/wall{axis}{sign}", (1.0, 1.0, 1.0), 0.0),
-                          {"texture": wall_texture, "texture_scale": wall_scale}))
+                          {"texture": wall_texture, "texture_scale": wall_scale,
+                           "texture_key": f"background/{key}/walls"}))
     return parts, (w / 2, d / 2), height
 
 

@@ -20,9 +20,9 @@ MIN_VISIBLE_PIXELS = 64  # smaller instances are dropped from the annotation and
 
 def _camera_noise(color: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Slight optical blur and sensor noise on the colour image."""
-    img = cv2.GaussianBlur(color, (0, 0), rng.uniform(0.4, 0.8)).astype(np.float32)
-    img += gaussian_noise(img.shape, rng) * np.float32(rng.uniform(1.0, 3.0))
-    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+    img = cv2.GaussianBlur(color, (0, 0), rng.uniform(0.4, 0.8))
+    noise = cv2.multiply(gaussian_noise(img.shape, rng), rng.uniform(1.0, 3.0))
+    return cv2.add(img, noise, dtype=cv2.CV_8U)  # rounds and saturates
 
 
 def render_frame(

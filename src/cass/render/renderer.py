@@ -42,6 +42,8 @@ class RenderItem:
             axis of the object-space normal) and multiplied with the vertex colours;
             uploaded once per ``shape.key``.
         texture_scale: texture repeats per metre.
+        texture_key: cache key of the texture (default ``shape.key``); items that share a
+            texture share a key, so it is uploaded once.
     """
 
     shape: Shape
@@ -50,6 +52,7 @@ class RenderItem:
     nocs: bool = False
     texture: np.ndarray | None = None
     texture_scale: float = 1.0
+    texture_key: str | None = None
 
 
 @dataclass
@@ -198,7 +201,7 @@ class Renderer:
             prog["nocs_scale"].value = float(1.0 / np.linalg.norm(size)) if item.nocs else 0.0
             prog["textured"].value = item.texture is not None
             if item.texture is not None:
-                self._texture(item.shape.key, item.texture).use(0)
+                self._texture(item.texture_key or item.shape.key, item.texture).use(0)
                 prog["texture_scale"].value = float(item.texture_scale)
             self._vao(item.shape).render()
         return self._read()
