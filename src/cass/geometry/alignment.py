@@ -71,6 +71,7 @@ def ransac_umeyama(
     iterations: int = 128,
     sample_size: int = 5,
     threshold: float | None = None,
+    score_points: int = 2000,
 ) -> AlignmentResult:
     """Robust similarity fit: best of ``iterations`` minimal fits, refit on its inliers.
 
@@ -82,6 +83,8 @@ def ransac_umeyama(
         sample_size: correspondences per hypothesis.
         threshold: inlier distance in target units; by default the NOCS rule,
             0.1 x the source diameter mapped into the target by each hypothesis' scale.
+        score_points: hypotheses are scored on at most this many random correspondences
+            (the final refit uses every inlier).
 
     Returns:
         The :class:`AlignmentResult` with the most inliers (ties: smallest residual).
@@ -99,13 +102,16 @@ def ransac_umeyama(
     def inlier_threshold(scale):
         return threshold if threshold is not None else 0.1 * diameter * np.abs(scale)
 
-    pred = s[:, None, None] * np.einsum("kij,nj->kni", R, src) + t[:, None, :]
-    resid = np.linalg.norm(pred - dst[None], axis=-1)  # (I, N)
+    probe = rng.choice(n, score_points, replace=False) if n > score_points else np.arange(n)
+    pred = s[:, None, None] * np.einsum("kij,nj->kni", R, src[probe]) + t[:, None, :]
+    resid = np.linalg.norm(pred - dst[probe][None], axis=-1)  # (I, P)
     thr = np.broadcast_to(inlier_threshold(s), (iterations,))[:, None]
     inl = resid < thr
     # most inliers first; among equals, the smallest mean inlier residual
-    score = inl.sum(1) - np.where(inl, resid / thr, 0).sum(1) / n
-    mask = inl[int(np.argmax(score))]
+    score = inl.sum(1) - np.where(inl, resid / thr, 0).sum(1) / len(probe)
+    best = int(np.argmax(score))
+    resid_all = np.linalg.norm(s[best] * src @ R[best].T + t[best] - dst, axis=1)
+    mask = resid_all < thr[best, 0]
     if mask.sum() < 3:
         mask = np.ones(n, dtype=bool)
     s1, R1, t1 = umeyama(src[mask], dst[mask])
