@@ -28,7 +28,8 @@ def run_once(frames: int, workers: int, seed: int) -> tuple[float, float]:
         split = Path(cfg.out) / "train"
         gts = Path(cfg.out) / "gts" / "train"
         frame_bytes = sum(p.stat().st_size for p in split.rglob("*_*.*")) + sum(
-            p.stat().st_size for p in gts.glob("*.pkl"))
+            p.stat().st_size for p in gts.glob("*.pkl")
+        )
     return frames / wall, frame_bytes / frames
 
 
@@ -43,11 +44,15 @@ def main() -> None:
         fps = statistics.median(r[0] for r in runs)
         size = statistics.median(r[1] for r in runs)
         results[workers] = (fps, size)
-        print(f"workers={workers}: {fps:.1f} frames/s (median of {args.repeats} runs of "
-              f"{args.frames} frames), {size / 1024:.0f} KiB/frame on disk")
+        print(
+            f"workers={workers}: {fps:.1f} frames/s (median of {args.repeats} runs of "
+            f"{args.frames} frames), {size / 1024:.0f} KiB/frame on disk"
+        )
     print(f"2-worker / 1-worker throughput: {results[2][0] / results[1][0]:.2f}x")
-    print(f"machine: {platform.processor() or platform.machine()}, "
-          f"{__import__('os').cpu_count()} cores, Python {platform.python_version()}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, "
+        f"{__import__('os').cpu_count()} cores, Python {platform.python_version()}"
+    )
 
 
 if __name__ == "__main__":

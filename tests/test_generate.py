@@ -22,16 +22,20 @@ SMALL = Intrinsics(577.5 / 2, 577.5 / 2, 159.5, 119.5, 320, 240)
 
 def tree_digest(root: Path) -> dict[str, str]:
     """sha1 of every file under ``root`` except the manifests (relative path -> digest)."""
-    return {str(p.relative_to(root)): hashlib.sha1(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file() and p.suffix != ".json"}
+    return {
+        str(p.relative_to(root)): hashlib.sha1(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.suffix != ".json"
+    }
 
 
 @pytest.fixture(scope="module")
 def clean_frames(tmp_path_factory):
     """Noise-free full-size frames of every category (test split: unseen instances)."""
     root = tmp_path_factory.mktemp("clean")
-    cfg = GenerateConfig(out=str(root), split="test", frames=8, seed=3, noise=False,
-                         frames_per_scene=2)
+    cfg = GenerateConfig(
+        out=str(root), split="test", frames=8, seed=3, noise=False, frames_per_scene=2
+    )
     generate(cfg, progress=False)
     return root
 
@@ -93,15 +97,17 @@ def test_shards_partition_the_split(tmp_path):
     args = dict(split="train", frames=6, seed=2, frames_per_scene=2, intrinsics=SMALL)
     generate(GenerateConfig(out=str(tmp_path / "full"), **args), progress=False)
     for i in range(3):
-        stats = generate(GenerateConfig(out=str(tmp_path / "sharded"), **args), shard=(i, 3),
-                         progress=False)
+        stats = generate(
+            GenerateConfig(out=str(tmp_path / "sharded"), **args), shard=(i, 3), progress=False
+        )
         assert stats["frames"] == 2
     assert tree_digest(tmp_path / "full") == tree_digest(tmp_path / "sharded")
 
 
 def test_resume_redoes_exactly_the_incomplete_frames(tmp_path):
-    cfg = GenerateConfig(out=str(tmp_path), split="train", frames=4, seed=5, frames_per_scene=2,
-                         intrinsics=SMALL)
+    cfg = GenerateConfig(
+        out=str(tmp_path), split="train", frames=4, seed=5, frames_per_scene=2, intrinsics=SMALL
+    )
     generate(cfg, progress=False)
     before = tree_digest(tmp_path)
     # an interrupted job: one frame lost its last file, another has a half-written temp file
@@ -116,25 +122,38 @@ def test_resume_redoes_exactly_the_incomplete_frames(tmp_path):
 
 
 def test_changed_arguments_refuse_to_mix_into_an_existing_split(tmp_path):
-    cfg = GenerateConfig(out=str(tmp_path), split="train", frames=2, frames_per_scene=2,
-                         intrinsics=SMALL)
+    cfg = GenerateConfig(
+        out=str(tmp_path), split="train", frames=2, frames_per_scene=2, intrinsics=SMALL
+    )
     generate(cfg, progress=False)
     with pytest.raises(InputError, match=r"generation.json.*differ: \['seed'\]"):
-        generate(GenerateConfig(out=str(tmp_path), split="train", frames=2, seed=9,
-                                frames_per_scene=2, intrinsics=SMALL), progress=False)
+        generate(
+            GenerateConfig(
+                out=str(tmp_path),
+                split="train",
+                frames=2,
+                seed=9,
+                frames_per_scene=2,
+                intrinsics=SMALL,
+            ),
+            progress=False,
+        )
     info = json.loads((tmp_path / "train" / "generation.json").read_text())
     assert info["seed"] == 0  # nothing already written was touched
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--frames", "0"], "--frames 0: must be >= 1"),
-    (["--categories", "mugg"], "unknown category 'mugg'"),
-    (["--shard", "3/2"], "--shard 3/2"),
-    (["--shard", "x"], "expected i/n"),
-    (["--intrinsics", "1,2"], "fx,fy,cx,cy"),
-    (["--workers", "0"], "--workers 0"),
-    (["--size", "640"], "--size '640'"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--frames", "0"], "--frames 0: must be >= 1"),
+        (["--categories", "mugg"], "unknown category 'mugg'"),
+        (["--shard", "3/2"], "--shard 3/2"),
+        (["--shard", "x"], "expected i/n"),
+        (["--intrinsics", "1,2"], "fx,fy,cx,cy"),
+        (["--workers", "0"], "--workers 0"),
+        (["--size", "640"], "--size '640'"),
+    ],
+)
 def test_cli_bad_arguments_give_one_clear_line(tmp_path, capsys, argv, message):
     code = main(["generate", "--out", str(tmp_path / "d"), "--quiet", *argv])
     err = capsys.readouterr().err
@@ -154,18 +173,51 @@ def test_cli_unwritable_or_foreign_output(tmp_path, capsys):
 
 def test_cli_generate_then_show(tmp_path, capsys):
     out = tmp_path / "d"
-    assert main(["generate", "--out", str(out), "--split", "test", "--frames", "2",
-                 "--size", "320x240", "--intrinsics", "288.75,288.75,159.5,119.5",
-                 "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "generate",
+                "--out",
+                str(out),
+                "--split",
+                "test",
+                "--frames",
+                "2",
+                "--size",
+                "320x240",
+                "--intrinsics",
+                "288.75,288.75,159.5,119.5",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert "2 frames" in capsys.readouterr().out
-    assert main(["show", str(out), "--split", "test", "--frames", "0-1",
-                 "--out", str(tmp_path / "pics")]) == 0
+    assert (
+        main(
+            [
+                "show",
+                str(out),
+                "--split",
+                "test",
+                "--frames",
+                "0-1",
+                "--out",
+                str(tmp_path / "pics"),
+            ]
+        )
+        == 0
+    )
     pics = sorted((tmp_path / "pics").glob("*.png"))
     assert len(pics) == 2
     import cv2
 
     assert cv2.imread(str(pics[0])).shape == (480, 960, 3)
-    assert main(["show", str(out), "--split", "test", "--frames", "5",
-                 "--out", str(tmp_path / "pics")]) == 2
+    assert (
+        main(
+            ["show", str(out), "--split", "test", "--frames", "5", "--out", str(tmp_path / "pics")]
+        )
+        == 2
+    )
     assert "out of range" in capsys.readouterr().err
     shutil.rmtree(out)

@@ -5,7 +5,13 @@ import pytest
 
 from cass.errors import InputError
 from cass.geometry.alignment import ransac_umeyama, umeyama
-from cass.geometry.projection import CAMERA_INTRINSICS, REAL_INTRINSICS, Intrinsics, backproject, project
+from cass.geometry.projection import (
+    CAMERA_INTRINSICS,
+    REAL_INTRINSICS,
+    Intrinsics,
+    backproject,
+    project,
+)
 from cass.geometry.rotations import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
@@ -20,11 +26,13 @@ from cass.geometry.transforms import compose_srt, decompose_srt, invert_srt, tra
 
 def naive_quat_to_matrix(q):
     w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def rodrigues(v):
@@ -38,7 +46,7 @@ def test_quaternion_matches_textbook_formula_and_round_trips():
     rng = np.random.default_rng(0)
     q = rng.normal(size=(10, 4))
     R = quaternion_to_matrix(q)
-    for qi, Ri in zip(q, R):
+    for qi, Ri in zip(q, R, strict=True):
         np.testing.assert_allclose(Ri, naive_quat_to_matrix(qi), atol=1e-12)
     q2 = matrix_to_quaternion(R)
     assert (q2[:, 0] >= 0).all()
@@ -70,8 +78,7 @@ def test_rotation_angle_known_values_and_clipping():
 
 def test_random_rotations_are_proper():
     R = random_rotations(50, np.random.default_rng(2))
-    np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.tile(np.eye(3), (50, 1, 1)),
-                               atol=1e-12)
+    np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.tile(np.eye(3), (50, 1, 1)), atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
 
 
@@ -87,7 +94,7 @@ def test_srt_compose_decompose_invert():
     np.testing.assert_allclose(t2, t)
     np.testing.assert_allclose(invert_srt(T), np.linalg.inv(T), atol=1e-12)
     p = rng.normal(size=(4, 7, 3))
-    naive = np.stack([(Ti @ np.c_[pi, np.ones(7)].T).T[:, :3] for Ti, pi in zip(T, p)])
+    naive = np.stack([(Ti @ np.c_[pi, np.ones(7)].T).T[:, :3] for Ti, pi in zip(T, p, strict=True)])
     np.testing.assert_allclose(transform_points(T, p), naive, atol=1e-12)
 
 
@@ -95,8 +102,9 @@ def test_project_backproject_round_trip_hand_case():
     K = CAMERA_INTRINSICS.K
     # the principal point sees the optical axis
     np.testing.assert_allclose(project(np.array([[0, 0, 2.0]]), K), [[319.5, 239.5]])
-    np.testing.assert_allclose(project(np.array([[0.1, -0.2, 1.0]]), K),
-                               [[319.5 + 57.75, 239.5 - 115.5]])
+    np.testing.assert_allclose(
+        project(np.array([[0.1, -0.2, 1.0]]), K), [[319.5 + 57.75, 239.5 - 115.5]]
+    )
     depth = np.zeros((480, 640))
     depth[100, 200] = 1.5
     depth[300, 10] = 0.7
@@ -142,8 +150,11 @@ def test_ransac_umeyama_ignores_outliers():
     dst = 0.2 * src @ R.T + [0.0, 0.1, 0.9]
     outliers = rng.random(400) < 0.3
     away = rng.normal(size=(outliers.sum(), 3))
-    dst[outliers] += away / np.linalg.norm(away, axis=1, keepdims=True) * rng.uniform(0.1, 0.3, (
-        outliers.sum(), 1))  # all beyond the NOCS threshold (0.1 x diameter x scale = 3.5 cm)
+    dst[outliers] += (
+        away
+        / np.linalg.norm(away, axis=1, keepdims=True)
+        * rng.uniform(0.1, 0.3, (outliers.sum(), 1))
+    )  # all beyond the NOCS threshold (0.1 x diameter x scale = 3.5 cm)
     fit = ransac_umeyama(src, dst, np.random.default_rng(0))
     assert fit.scale == pytest.approx(0.2, rel=1e-9)
     np.testing.assert_allclose(fit.R, R, atol=1e-9)

@@ -68,8 +68,10 @@ def test_meta_both_formats_round_trip():
     camera = [MetaLine(1, 6, "03797390", "mug_a"), MetaLine(2, 0, "00000000", "box")]
     assert parse_meta(format_meta(camera)) == camera
     real = parse_meta("1 1 bottle_red_stanford_norm\n\n2 6 mug_daniel_norm\n")
-    assert real == [MetaLine(1, 1, "", "bottle_red_stanford_norm"),
-                    MetaLine(2, 6, "", "mug_daniel_norm")]
+    assert real == [
+        MetaLine(1, 1, "", "bottle_red_stanford_norm"),
+        MetaLine(2, 6, "", "mug_daniel_norm"),
+    ]
     assert format_meta(real) == "1 1 bottle_red_stanford_norm\n2 6 mug_daniel_norm\n"
 
 

@@ -21,8 +21,9 @@ from cass.shapes.mesh import Shape
 def box_shape(size, name="box", category="can"):
     m = trimesh.creation.box(size)
     v = len(m.vertices)
-    return Shape(category, name, m.vertices, m.faces, np.full((v, 3), 0.6), np.zeros(v),
-                 np.zeros(v))
+    return Shape(
+        category, name, m.vertices, m.faces, np.full((v, 3), 0.6), np.zeros(v), np.zeros(v)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -35,14 +36,18 @@ def rendered():
     for k, (x, yaw) in enumerate([(-0.08, 0.4), (0.09, -1.1)]):
         T = np.eye(4)
         T[:3, :3] = rotation_about_y(yaw) @ np.array(
-            [[1, 0, 0], [0, np.cos(0.5), -np.sin(0.5)], [0, np.sin(0.5), np.cos(0.5)]])
+            [[1, 0, 0], [0, np.cos(0.5), -np.sin(0.5)], [0, np.sin(0.5), np.cos(0.5)]]
+        )
         T[:3, 3] = (x, 0.02 * k, 0.7)
         poses.append(T)
-    items = [RenderItem(s, T, i + 1, nocs=True) for i, (s, T) in enumerate(zip(shapes, poses))]
+    items = [
+        RenderItem(s, T, i + 1, nocs=True)
+        for i, (s, T) in enumerate(zip(shapes, poses, strict=True))
+    ]
     frame = r.render(items, [Light(np.zeros(3), np.ones(3))], np.full(3, 0.3))
     r.release()
     RTs, scales = [], []
-    for s, T in zip(shapes, poses):
+    for s, T in zip(shapes, poses, strict=True):
         d = np.linalg.norm(s.size)
         RT = T.copy()
         RT[:3, :3] *= d
@@ -59,9 +64,18 @@ def make_record(rendered, name="train/00000/0000"):
         ys, xs = np.nonzero(mask == i)
         bboxes.append((ys.min(), xs.min(), ys.max() + 1, xs.max() + 1))
     return FrameRecord(
-        name=name, color=frame.color, depth=frame.depth, mask=mask, coord=frame.nocs,
-        intrinsics=CAMERA_INTRINSICS, instance_ids=np.array([1, 2]), class_ids=np.array([4, 2]),
-        model_ids=["a", "b"], RTs=RTs, scales=scales, handle_visibility=np.ones(2, int),
+        name=name,
+        color=frame.color,
+        depth=frame.depth,
+        mask=mask,
+        coord=frame.nocs,
+        intrinsics=CAMERA_INTRINSICS,
+        instance_ids=np.array([1, 2]),
+        class_ids=np.array([4, 2]),
+        model_ids=["a", "b"],
+        RTs=RTs,
+        scales=scales,
+        handle_visibility=np.ones(2, int),
         bboxes=np.array(bboxes),
     )
 
@@ -69,7 +83,8 @@ def make_record(rendered, name="train/00000/0000"):
 def write_cass_tree(root, record):
     (root / "cass_dataset.json").write_text(
         '{"format": "cass-nocs", "intrinsics": {"fx": 577.5, "fy": 577.5, "cx": 319.5, '
-        '"cy": 239.5, "width": 640, "height": 480}}')
+        '"cy": 239.5, "width": 640, "height": 480}}'
+    )
     write_frame(root, "train", 0, 0, record)
 
 
@@ -136,8 +151,11 @@ def _write_nocs_frame(folder, stem, rec, camera_depth=True, bg=255, meta_cols=4)
     m = np.where(rec.mask > 0, rec.mask, bg).astype(np.uint8)
     cv2.imwrite(str(folder / f"{stem}_mask.png"), np.stack([m, m, m], -1))
     cv2.imwrite(str(folder / f"{stem}_coord.png"), coord_to_png(rec.coord, rec.mask > 0))
-    rows = ["1 4 02946921 a", "2 2 02880940 b", "3 0 03211117 clutter"] if meta_cols == 4 else [
-        "1 4 can_a_norm", "2 2 bowl_b_norm"]
+    rows = (
+        ["1 4 02946921 a", "2 2 02880940 b", "3 0 03211117 clutter"]
+        if meta_cols == 4
+        else ["1 4 can_a_norm", "2 2 bowl_b_norm"]
+    )
     (folder / f"{stem}_meta.txt").write_text("\n".join(rows) + "\n")
 
 
@@ -153,8 +171,15 @@ def test_real_nocs_camera_layout(tmp_path, rendered):
     gts = tmp_path / "gts" / "val"
     gts.mkdir(parents=True)
     with open(gts / "results_val_00000_0000.pkl", "wb") as f:
-        pickle.dump({"gt_class_ids": np.array([4, 2]), "gt_RTs": rec.RTs,
-                     "gt_scales": rec.scales, "gt_handle_visibility": np.ones(2)}, f)
+        pickle.dump(
+            {
+                "gt_class_ids": np.array([4, 2]),
+                "gt_RTs": rec.RTs,
+                "gt_scales": rec.scales,
+                "gt_handle_visibility": np.ones(2),
+            },
+            f,
+        )
     ds = NocsDataset(tmp_path, "camera_val")
     assert len(ds) == 1 and len(ds.skipped) == 1
     got = ds[0]
@@ -186,13 +211,21 @@ def test_real_layout_zero_background_three_column_meta(tmp_path, rendered):
     """Real-style files (uint16 depth, 3-column meta, background 0) and a NOCS gts pickle
     without instance ids: its rows follow the ascending instance ids."""
     rec = make_record(rendered)
-    _write_nocs_frame(tmp_path / "Real" / "test" / "scene_1", "0000", rec, camera_depth=False,
-                      bg=0, meta_cols=3)
+    _write_nocs_frame(
+        tmp_path / "Real" / "test" / "scene_1", "0000", rec, camera_depth=False, bg=0, meta_cols=3
+    )
     gts = tmp_path / "gts" / "real_test"
     gts.mkdir(parents=True)
     with open(gts / "results_real_test_scene_1_0000.pkl", "wb") as f:
-        pickle.dump({"gt_class_ids": np.array([4, 2]), "gt_RTs": rec.RTs,
-                     "gt_scales": rec.scales, "gt_handle_visibility": np.array([1, 1])}, f)
+        pickle.dump(
+            {
+                "gt_class_ids": np.array([4, 2]),
+                "gt_RTs": rec.RTs,
+                "gt_scales": rec.scales,
+                "gt_handle_visibility": np.array([1, 1]),
+            },
+            f,
+        )
     got = NocsDataset(tmp_path, "real_test")[0]
     assert got.intrinsics.fx == REAL_INTRINSICS.fx
     assert got.model_ids == ["can_a_norm", "bowl_b_norm"]

@@ -13,8 +13,15 @@ from cass.shapes.mesh import PART_HANDLE, Shape
 
 def make_shape(mesh, name, parts=None):
     v = len(mesh.vertices)
-    return Shape("mug", name, mesh.vertices, mesh.faces, np.full((v, 3), 0.5),
-                 np.zeros(v) if parts is None else parts, np.zeros(v))
+    return Shape(
+        "mug",
+        name,
+        mesh.vertices,
+        mesh.faces,
+        np.full((v, 3), 0.5),
+        np.zeros(v) if parts is None else parts,
+        np.zeros(v),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +78,9 @@ def test_occlusion_ids_and_parts(renderer):
     T_far, T_near = np.eye(4), np.eye(4)
     T_far[:3, 3] = (0, 0, 1.0)
     T_near[:3, 3] = (0, 0, 0.5)
-    f = renderer.render([RenderItem(far, T_far, 1), RenderItem(near, T_near, 2)], LIGHT,
-                        np.full(3, 0.2))
+    f = renderer.render(
+        [RenderItem(far, T_far, 1), RenderItem(near, T_near, 2)], LIGHT, np.full(3, 0.2)
+    )
     c = (int(round(renderer.K[1, 2])), int(round(renderer.K[0, 2])))
     assert f.instance[c] == 2 and f.part[c] == PART_HANDLE
     assert f.depth[c] == pytest.approx(0.475, abs=1e-6)
@@ -116,7 +124,12 @@ def test_depth_noise_drops_grazing_surfaces():
     depth = np.full((50, 50), 0.8, np.float32)
     inc = np.full((50, 50), np.cos(np.deg2rad(85)), np.float32)
     inc[:, :25] = 1.0
-    out = apply_depth_noise(depth, np.full((50, 50, 3), 200, np.uint8), np.eye(3) * 100, rng,
-                            DepthNoise(lateral_px=0.0, random_drop=0.0, edge_drop=0.0),
-                            incidence=inc)
+    out = apply_depth_noise(
+        depth,
+        np.full((50, 50, 3), 200, np.uint8),
+        np.eye(3) * 100,
+        rng,
+        DepthNoise(lateral_px=0.0, random_drop=0.0, edge_drop=0.0),
+        incidence=inc,
+    )
     assert (out[:, 25:] == 0).all() and (out[5:-5, 5:20] > 0).all()

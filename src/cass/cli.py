@@ -34,7 +34,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"cass {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"cass {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        print(
+            f"cass {args.command}: interrupted; rerun the same command to resume", file=sys.stderr
+        )
         return 130
     return int(result or 0)
 

@@ -10,17 +10,40 @@ from cass.geometry.boxes import box_corners
 from cass.geometry.projection import project
 from cass.geometry.transforms import transform_points
 
-__all__ = ["colorize_depth", "colorize_mask", "nocs_to_rgb", "draw_pose", "frame_panel",
-           "CLASS_COLORS"]
+__all__ = [
+    "colorize_depth",
+    "colorize_mask",
+    "nocs_to_rgb",
+    "draw_pose",
+    "frame_panel",
+    "CLASS_COLORS",
+]
 
 # edges of the box in the corner order of cass.geometry.boxes: top face, bottom face, verticals
-BOX_EDGES = ((0, 1), (1, 3), (3, 2), (2, 0), (4, 5), (5, 7), (7, 6), (6, 4),
-             (0, 4), (1, 5), (2, 6), (3, 7))
+BOX_EDGES = (
+    (0, 1),
+    (1, 3),
+    (3, 2),
+    (2, 0),
+    (4, 5),
+    (5, 7),
+    (7, 6),
+    (6, 4),
+    (0, 4),
+    (1, 5),
+    (2, 6),
+    (3, 7),
+)
 
 # RGB per class id (0 = distractor / unknown)
 CLASS_COLORS = {
-    0: (160, 160, 160), 1: (230, 25, 75), 2: (60, 180, 75), 3: (255, 225, 25),
-    4: (0, 130, 200), 5: (245, 130, 48), 6: (145, 30, 180),
+    0: (160, 160, 160),
+    1: (230, 25, 75),
+    2: (60, 180, 75),
+    3: (255, 225, 25),
+    4: (0, 130, 200),
+    5: (245, 130, 48),
+    6: (145, 30, 180),
 }
 
 
@@ -56,8 +79,15 @@ def nocs_to_rgb(coord: np.ndarray, valid: np.ndarray | None = None) -> np.ndarra
     return img
 
 
-def draw_pose(image: np.ndarray, K: np.ndarray, RT: np.ndarray, scales: np.ndarray,
-              color=(0, 255, 0), label: str | None = None, thickness: int = 2) -> np.ndarray:
+def draw_pose(
+    image: np.ndarray,
+    K: np.ndarray,
+    RT: np.ndarray,
+    scales: np.ndarray,
+    color=(0, 255, 0),
+    label: str | None = None,
+    thickness: int = 2,
+) -> np.ndarray:
     """Draw a posed 3D box and the object's axes (x red, y green, z blue) in place.
 
     Args:
@@ -75,8 +105,9 @@ def draw_pose(image: np.ndarray, K: np.ndarray, RT: np.ndarray, scales: np.ndarr
     axes = np.vstack([np.zeros(3), np.diag(np.asarray(scales, float) * 0.6)])
     auv = np.rint(project(transform_points(RT, axes), K)).astype(np.int32)
     for k, c in enumerate(((255, 0, 0), (0, 255, 0), (0, 0, 255))):
-        cv2.arrowedLine(image, tuple(auv[0]), tuple(auv[k + 1]), c, thickness, cv2.LINE_AA,
-                        tipLength=0.15)
+        cv2.arrowedLine(
+            image, tuple(auv[0]), tuple(auv[k + 1]), c, thickness, cv2.LINE_AA, tipLength=0.15
+        )
     if label:
         top = uv[np.argmin(uv[:, 1])]
         org = (int(top[0]) - 20, max(int(top[1]) - 6, 12))
@@ -88,8 +119,7 @@ def draw_pose(image: np.ndarray, K: np.ndarray, RT: np.ndarray, scales: np.ndarr
 def _titled(img: np.ndarray, title: str) -> np.ndarray:
     out = np.ascontiguousarray(img.copy())
     cv2.rectangle(out, (0, 0), (len(title) * 9 + 10, 22), (0, 0, 0), -1)
-    cv2.putText(out, title, (5, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
-                cv2.LINE_AA)
+    cv2.putText(out, title, (5, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
     return out
 
 
@@ -109,19 +139,42 @@ def frame_panel(record) -> np.ndarray:
         name = by_id(cid).name
         draw_pose(overlay, K, record.RTs[i], record.scales[i], CLASS_COLORS[int(cid)], name)
         d = np.linalg.norm(record.RTs[i][:3, 3])
-        hv = "" if name != "mug" else ("  handle seen" if record.handle_visibility[i]
-                                       else "  handle hidden")
-        lines.append(f"id {record.instance_ids[i]:>3} {name:<7} "
-                     f"{' x '.join(f'{100 * v:.1f}' for v in sizes[i])} cm  at {d:.2f} m{hv}")
+        hv = (
+            ""
+            if name != "mug"
+            else ("  handle seen" if record.handle_visibility[i] else "  handle hidden")
+        )
+        lines.append(
+            f"id {record.instance_ids[i]:>3} {name:<7} "
+            f"{' x '.join(f'{100 * v:.1f}' for v in sizes[i])} cm  at {d:.2f} m{hv}"
+        )
     valid = np.isin(record.mask, record.instance_ids)
     depth_cov = (record.depth > 0).mean() * 100
     lines += ["", f"depth coverage {depth_cov:.1f}% of pixels"]
     text = np.zeros((h, w, 3), np.uint8)
     for k, line in enumerate(lines[: h // 18]):
-        cv2.putText(text, line, (8, 20 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                    (230, 230, 230), 1, cv2.LINE_AA)
-    top = np.hstack([_titled(record.color, "colour"), _titled(colorize_depth(record.depth),
-                     "depth"), _titled(colorize_mask(record.mask), "instance mask")])
-    bottom = np.hstack([_titled(nocs_to_rgb(record.coord, valid), "NOCS map"),
-                        _titled(overlay, "ground truth: 3D boxes, axes"), text])
+        cv2.putText(
+            text,
+            line,
+            (8, 20 + 18 * k),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            (230, 230, 230),
+            1,
+            cv2.LINE_AA,
+        )
+    top = np.hstack(
+        [
+            _titled(record.color, "colour"),
+            _titled(colorize_depth(record.depth), "depth"),
+            _titled(colorize_mask(record.mask), "instance mask"),
+        ]
+    )
+    bottom = np.hstack(
+        [
+            _titled(nocs_to_rgb(record.coord, valid), "NOCS map"),
+            _titled(overlay, "ground truth: 3D boxes, axes"),
+            text,
+        ]
+    )
     return np.vstack([top, bottom])

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("show", help="picture of dataset frames for a person to check",
-                       description=__doc__)
+    p = sub.add_parser(
+        "show", help="picture of dataset frames for a person to check", description=__doc__
+    )
     p.add_argument("data", help="dataset root (cass tree or the NOCS data root)")
-    p.add_argument("--split", default="train",
-                   help="train|val|test, or camera_train|camera_val|real_train|real_test")
+    p.add_argument(
+        "--split",
+        default="train",
+        help="train|val|test, or camera_train|camera_val|real_train|real_test",
+    )
     p.add_argument("--frames", default="0", help="frame indices, e.g. 0,3,7 or 0-4")
     p.add_argument("--out", required=True, help="output folder for the PNGs")
     p.set_defaults(func=run)

@@ -41,11 +41,16 @@ MASK_BACKGROUND = 255
 # The "sub" row filter, zlib level 1 and the RLE strategy: on our sensor-noisy frames this
 # encodes ~3x faster than OpenCV's defaults for files within 10% of their size (measured:
 # colour 8.7 ms / 441 KB against 30 ms / 486 KB); deflate finds few long matches in noise.
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY,
-              cv2.IMWRITE_PNG_STRATEGY_RLE, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+PNG_PARAMS = [
+    cv2.IMWRITE_PNG_COMPRESSION,
+    1,
+    cv2.IMWRITE_PNG_STRATEGY,
+    cv2.IMWRITE_PNG_STRATEGY_RLE,
+    cv2.IMWRITE_PNG_FILTER,
+    cv2.IMWRITE_PNG_FILTER_SUB,
+]
 # (x, y, z, 1) -> OpenCV's (B, G, R) = 255 * (0.5 - z, y + 0.5, x + 0.5)
-_COORD_TO_BGR = np.array([[0, 0, -255, 127.5], [0, 255, 0, 127.5], [255, 0, 0, 127.5]],
-                         np.float32)
+_COORD_TO_BGR = np.array([[0, 0, -255, 127.5], [0, 255, 0, 127.5], [255, 0, 0, 127.5]], np.float32)
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -67,8 +72,10 @@ def decode_png(path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
     img = cv2.imdecode(data, flags) if data.size else None
     if img is None:
         raise InputError(f"{path}: not a readable image (empty, truncated or corrupt)")
-    if data.size >= 12 and data[:8].tobytes() == b"\x89PNG\r\n\x1a\n" and (
-        data[-8:-4].tobytes() != b"IEND"
+    if (
+        data.size >= 12
+        and data[:8].tobytes() == b"\x89PNG\r\n\x1a\n"
+        and (data[-8:-4].tobytes() != b"IEND")
     ):
         raise InputError(f"{path}: truncated PNG (no IEND chunk at the end)")
     return img
@@ -155,8 +162,11 @@ def format_meta(lines: list[MetaLine]) -> str:
     """CAMERA-style (4 columns) meta text, or Real style when every synset is empty."""
     out = []
     for m in lines:
-        out.append(f"{m.inst_id} {m.cls_id} {m.synset} {m.model_id}" if m.synset
-                   else f"{m.inst_id} {m.cls_id} {m.model_id}")
+        out.append(
+            f"{m.inst_id} {m.cls_id} {m.synset} {m.model_id}"
+            if m.synset
+            else f"{m.inst_id} {m.cls_id} {m.model_id}"
+        )
     return "\n".join(out) + ("\n" if out else "")
 
 

@@ -141,8 +141,11 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
     from cass.shapes.registry import seed_of
     from cass.shapes.sampling import sample_points
 
-    todo = [f for f in range(cfg.frames_in_scene(scene_idx))
-            if not frame_is_complete(cfg.out, cfg.split, scene_idx, f)]
+    todo = [
+        f
+        for f in range(cfg.frames_in_scene(scene_idx))
+        if not frame_is_complete(cfg.out, cfg.split, scene_idx, f)
+    ]
     if not todo:
         return 0
     split_id = SPLIT_INDEX[cfg.split]
@@ -164,8 +167,15 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
     for f in todo:
         frng = np.random.default_rng([cfg.seed, split_id, scene_idx, f, 1])
         T_world_cam = sample_camera(scene, frng, cfg.scene)
-        record = render_frame(renderer, scene, T_world_cam, cfg.intrinsics, frng,
-                              f"{cfg.split}/{scene_idx:05d}/{f:04d}", noise)
+        record = render_frame(
+            renderer,
+            scene,
+            T_world_cam,
+            cfg.intrinsics,
+            frng,
+            f"{cfg.split}/{scene_idx:05d}/{f:04d}",
+            noise,
+        )
         write_frame(cfg.out, cfg.split, scene_idx, f, record)
     renderer.forget(prefix="background/")  # object meshes stay cached for the next scene
     return len(todo)
@@ -178,6 +188,7 @@ def _task(args) -> tuple[int, int]:
 
 # --- the job -----------------------------------------------------------------------------
 
+
 def _check_manifest(cfg: GenerateConfig) -> None:
     """Write the root and split manifests, or check an existing one matches ``cfg``."""
     root = Path(cfg.out)
@@ -189,29 +200,46 @@ def _check_manifest(cfg: GenerateConfig) -> None:
     if manifest.is_file():
         info = json.loads(manifest.read_text())
         if info.get("intrinsics") != intr:
-            raise InputError(f"{manifest}: this dataset uses intrinsics {info.get('intrinsics')}"
-                             f"; asked for {intr}. Use another --out.")
+            raise InputError(
+                f"{manifest}: this dataset uses intrinsics {info.get('intrinsics')}"
+                f"; asked for {intr}. Use another --out."
+            )
     else:
         if root.is_dir() and any(root.iterdir()):
             raise InputError(f"--out {root}: not empty and not a cass dataset (no {MANIFEST})")
-        atomic_write_text(manifest, json.dumps(
-            {"format": "cass-nocs", "version": 1, "categories": list(NAMES),
-             "intrinsics": intr, "depth_unit": "mm", "mask_background": 255}, indent=2) + "\n")
+        atomic_write_text(
+            manifest,
+            json.dumps(
+                {
+                    "format": "cass-nocs",
+                    "version": 1,
+                    "categories": list(NAMES),
+                    "intrinsics": intr,
+                    "depth_unit": "mm",
+                    "mask_background": 255,
+                },
+                indent=2,
+            )
+            + "\n",
+        )
     split_manifest = root / cfg.split / "generation.json"
     content = json.loads(json.dumps(cfg.content()))
     if split_manifest.is_file():
         old = json.loads(split_manifest.read_text())
         if old != content:
             diff = sorted(k for k in content if old.get(k) != content[k])
-            raise InputError(f"{split_manifest}: split {cfg.split!r} was generated with other "
-                             f"arguments (differ: {diff}); use the same ones to resume, or "
-                             "another --out")
+            raise InputError(
+                f"{split_manifest}: split {cfg.split!r} was generated with other "
+                f"arguments (differ: {diff}); use the same ones to resume, or "
+                "another --out"
+            )
     else:
         atomic_write_text(split_manifest, json.dumps(content, indent=2) + "\n")
 
 
-def generate(cfg: GenerateConfig, workers: int = 1, shard: tuple[int, int] = (0, 1),
-             progress: bool = True) -> dict:
+def generate(
+    cfg: GenerateConfig, workers: int = 1, shard: tuple[int, int] = (0, 1), progress: bool = True
+) -> dict:
     """Generate (or finish) the frames of ``cfg.split`` that belong to ``shard``.
 
     Returns:
@@ -229,13 +257,27 @@ def generate(cfg: GenerateConfig, workers: int = 1, shard: tuple[int, int] = (0,
     _check_manifest(cfg)
     scenes = [s for s in range(cfg.scenes) if s % n == i]
     total = sum(cfg.frames_in_scene(s) for s in scenes)
-    done = sum(frame_is_complete(cfg.out, cfg.split, s, f)
-               for s in scenes for f in range(cfg.frames_in_scene(s)))
-    pending = [s for s in scenes if any(not frame_is_complete(cfg.out, cfg.split, s, f)
-                                        for f in range(cfg.frames_in_scene(s)))]
+    done = sum(
+        frame_is_complete(cfg.out, cfg.split, s, f)
+        for s in scenes
+        for f in range(cfg.frames_in_scene(s))
+    )
+    pending = [
+        s
+        for s in scenes
+        if any(
+            not frame_is_complete(cfg.out, cfg.split, s, f) for f in range(cfg.frames_in_scene(s))
+        )
+    ]
     written = 0
-    bar = tqdm(total=total, initial=done, unit="frame", desc=f"generate {cfg.split}",
-               disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=total,
+        initial=done,
+        unit="frame",
+        desc=f"generate {cfg.split}",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     try:
         if workers == 1:
             _worker_init()

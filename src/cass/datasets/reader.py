@@ -79,8 +79,9 @@ class NocsDataset:
     ``len(dataset)`` counts complete frames; ``dataset.skipped`` lists the incomplete ones.
     """
 
-    def __init__(self, root: str | Path, split: str, camera_depth: str = "composed",
-                 with_poses: bool = True):
+    def __init__(
+        self, root: str | Path, split: str, camera_depth: str = "composed", with_poses: bool = True
+    ):
         self.root = Path(root)
         self.split = split
         if not self.root.is_dir():
@@ -95,8 +96,9 @@ class NocsDataset:
             try:
                 info = json.loads(manifest.read_text())
                 k = info["intrinsics"]
-                self.intrinsics = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"],
-                                             k["width"], k["height"])
+                self.intrinsics = Intrinsics(
+                    k["fx"], k["fy"], k["cx"], k["cy"], k["width"], k["height"]
+                )
             except (json.JSONDecodeError, KeyError, TypeError) as exc:
                 raise InputError(f"{manifest}: not a cass dataset manifest ({exc})") from None
             self.image_dir = self.root / split
@@ -172,8 +174,9 @@ class NocsDataset:
         intr = Intrinsics(K.fx, K.fy, K.cx, K.cy, w, h)
         name = f"{self.split}/{ref.scene}/{ref.frame}"
         ann = self._annotations(ref, annotated, meta, mask, coord, depth, intr)
-        return FrameRecord(name=name, color=color, depth=depth, mask=mask, coord=coord,
-                           intrinsics=intr, **ann)
+        return FrameRecord(
+            name=name, color=color, depth=depth, mask=mask, coord=coord, intrinsics=intr, **ann
+        )
 
     def _depth(self, ref: FrameRef) -> np.ndarray:
         path = ref.path("depth")
@@ -190,8 +193,9 @@ class NocsDataset:
             return _from_gt_pickle(gt_path, annotated, meta, mask)
         if label_path.is_file():
             return _from_label_pickle(label_path, annotated, meta, mask)
-        return _from_nocs_fit(annotated, meta, mask, coord, depth, intr, self.with_poses,
-                              ref.path("coord"))
+        return _from_nocs_fit(
+            annotated, meta, mask, coord, depth, intr, self.with_poses, ref.path("coord")
+        )
 
 
 def _load_pickle(path: Path) -> dict:
@@ -229,25 +233,35 @@ def _from_gt_pickle(path: Path, annotated, meta, mask) -> dict:
     ids = gt.get("gt_instance_ids")
     ids = np.asarray(ids, np.int32) if ids is not None else np.array(annotated[:n], np.int32)
     if len(ids) != n:
-        raise InputError(f"{path}: {n} ground-truth rows but {len(ids)} annotated instances "
-                         "in the mask and meta")
+        raise InputError(
+            f"{path}: {n} ground-truth rows but {len(ids)} annotated instances in the mask and meta"
+        )
     RTs = np.asarray(gt["gt_RTs"], np.float64).reshape(n, 4, 4)
     scales = np.asarray(gt["gt_scales"], np.float64).reshape(n, 3)
     handles = np.asarray(gt.get("gt_handle_visibility", np.ones(n)), np.int32).reshape(n)
     bboxes = gt.get("gt_bboxes")
     bboxes = _bboxes(mask, list(ids)) if bboxes is None else np.asarray(bboxes, np.int32)
-    models = gt.get("gt_model_ids") or [meta[int(i)].model_id if int(i) in meta else ""
-                                         for i in ids]
-    return dict(instance_ids=ids, class_ids=class_ids, model_ids=list(models), RTs=RTs,
-                scales=scales, handle_visibility=handles, bboxes=bboxes.reshape(n, 4))
+    models = gt.get("gt_model_ids") or [
+        meta[int(i)].model_id if int(i) in meta else "" for i in ids
+    ]
+    return dict(
+        instance_ids=ids,
+        class_ids=class_ids,
+        model_ids=list(models),
+        RTs=RTs,
+        scales=scales,
+        handle_visibility=handles,
+        bboxes=bboxes.reshape(n, 4),
+    )
 
 
 def _from_label_pickle(path: Path, annotated, meta, mask) -> dict:
     """SPD's ``_label.pkl``: instance_ids, class_ids (0-based), rotations, translations,
     scales (the metric diagonal), sizes (normalised extents), model_list."""
     lab = _load_pickle(path)
-    _require(lab, path, ("instance_ids", "class_ids", "rotations", "translations", "scales",
-                         "sizes"))
+    _require(
+        lab, path, ("instance_ids", "class_ids", "rotations", "translations", "scales", "sizes")
+    )
     ids = np.asarray(lab["instance_ids"], np.int32)
     n = len(ids)
     RTs = np.tile(np.eye(4), (n, 1, 1))

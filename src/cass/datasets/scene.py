@@ -43,8 +43,14 @@ class SceneConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first impossible range."""
-        for name in ("objects", "distractors", "camera_distance", "camera_elevation_deg",
-                     "table_size", "table_height"):
+        for name in (
+            "objects",
+            "distractors",
+            "camera_distance",
+            "camera_elevation_deg",
+            "table_size",
+            "table_height",
+        ):
             lo, hi = getattr(self, name)
             if not (0 <= lo <= hi):
                 raise ValueError(f"scene config {name}={lo, hi}: expected 0 <= low <= high")
@@ -115,14 +121,20 @@ def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
 
     top = trimesh.creation.box((w, thick, d))
     top.apply_translation((0, -thick / 2, 0))
-    add(top, "table", ("wood", "wood", "mottled", "tiles", "plain"), rng.uniform(0.3, 1.5),
-        rng.uniform(0.0, 0.4))
+    add(
+        top,
+        "table",
+        ("wood", "wood", "mottled", "tiles", "plain"),
+        rng.uniform(0.3, 1.5),
+        rng.uniform(0.0, 0.4),
+    )
     leg_color = rng.uniform(0.1, 0.6, 3)
     for sx in (-1, 1):
         for sz in (-1, 1):
             leg = trimesh.creation.box((0.05, height - thick, 0.05))
-            leg.apply_translation((sx * (w / 2 - 0.06), -thick - (height - thick) / 2,
-                                   sz * (d / 2 - 0.06)))
+            leg.apply_translation(
+                (sx * (w / 2 - 0.06), -thick - (height - thick) / 2, sz * (d / 2 - 0.06))
+            )
             add(leg, f"leg{sx}{sz}", (), 1.0, 0.2, leg_color)
     room = rng.uniform(3.0, 5.0)
     floor = trimesh.creation.box((2 * room, 0.02, 2 * room))
@@ -140,14 +152,22 @@ def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
             off = [0.0, -height + wall_h / 2, 0.0]
             off[axis] = sign * room
             wall.apply_translation(off)
-            parts.append((_solid(wall, f"{key}/wall{axis}{sign}", (1.0, 1.0, 1.0), 0.0),
-                          {"texture": wall_texture, "texture_scale": wall_scale,
-                           "texture_key": f"background/{key}/walls"}))
+            parts.append(
+                (
+                    _solid(wall, f"{key}/wall{axis}{sign}", (1.0, 1.0, 1.0), 0.0),
+                    {
+                        "texture": wall_texture,
+                        "texture_scale": wall_scale,
+                        "texture_key": f"background/{key}/walls",
+                    },
+                )
+            )
     return parts, (w / 2, d / 2), height
 
 
-def _rest_rotation(shape: Shape, category: str, rng: np.random.Generator,
-                   lying_probability: float) -> np.ndarray:
+def _rest_rotation(
+    shape: Shape, category: str, rng: np.random.Generator, lying_probability: float
+) -> np.ndarray:
     """A stable resting orientation on a horizontal table: upright or on its side, any yaw."""
     R = np.eye(3)
     if category in ("bottle", "can", "mug") and rng.random() < lying_probability:
@@ -161,9 +181,11 @@ def _rest_rotation(shape: Shape, category: str, rng: np.random.Generator,
 
 def _random_face_down(rng: np.random.Generator) -> np.ndarray:
     """One of the six axis-aligned orientations (box-like distractors rest on a face)."""
-    options = [np.eye(3),
-               np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]),
-               np.array([[0, -1.0, 0], [1, 0, 0], [0, 0, 1]])]
+    options = [
+        np.eye(3),
+        np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]),
+        np.array([[0, -1.0, 0], [1, 0, 0], [0, 0, 1]]),
+    ]
     return options[int(rng.integers(len(options)))]
 
 
@@ -203,8 +225,10 @@ def make_scene(
         radius = float(np.sqrt((v[:, 0] ** 2 + v[:, 2] ** 2).max()))
         for _ in range(60):
             x, z = rng.uniform(-spread, spread, 2)
-            if all((x - fx) ** 2 + (z - fz) ** 2 > (radius + fr + cfg.gap) ** 2
-                   for fx, fz, fr in footprints):
+            if all(
+                (x - fx) ** 2 + (z - fz) ** 2 > (radius + fr + cfg.gap) ** 2
+                for fx, fz, fr in footprints
+            ):
                 break
         else:
             continue  # no free spot: leave this object out
@@ -248,8 +272,9 @@ def sample_camera(scene: Scene, rng: np.random.Generator, cfg: SceneConfig = Sce
     elev = np.deg2rad(rng.uniform(*cfg.camera_elevation_deg))
     azim = rng.uniform(0, 2 * np.pi)
     target = scene.focus + np.array([rng.normal(0, 0.04), 0.0, rng.normal(0, 0.04)])
-    eye = target + dist * np.array([np.cos(elev) * np.sin(azim), np.sin(elev),
-                                    np.cos(elev) * np.cos(azim)])
+    eye = target + dist * np.array(
+        [np.cos(elev) * np.sin(azim), np.sin(elev), np.cos(elev) * np.cos(azim)]
+    )
     T = look_at(eye, target)
     roll = np.deg2rad(rng.uniform(-cfg.camera_roll_deg, cfg.camera_roll_deg))
     c, s = np.cos(roll), np.sin(roll)

@@ -16,6 +16,7 @@ from cass.shapes.mesh import PART_HANDLE
 __all__ = ["render_frame", "MIN_VISIBLE_PIXELS"]
 
 MIN_VISIBLE_PIXELS = 64  # smaller instances are dropped from the annotation and the mask
+DEFAULT_NOISE = DepthNoise()
 
 
 def _camera_noise(color: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -32,7 +33,7 @@ def render_frame(
     intrinsics: Intrinsics,
     rng: np.random.Generator,
     name: str,
-    noise: DepthNoise | None = DepthNoise(),
+    noise: DepthNoise | None = DEFAULT_NOISE,
 ) -> FrameRecord:
     """Render ``scene`` seen from ``T_world_cam`` with perfect ground truth.
 
@@ -48,11 +49,12 @@ def render_frame(
     T_cam_world = invert_srt(T_world_cam)
     # objects first, then table, floor, walls: front to back, so the depth test rejects
     # hidden background fragments before shading them
-    items = [RenderItem(obj.shape, T_cam_world @ obj.T_world_obj, obj.instance_id,
-                        nocs=obj.class_id > 0) for obj in scene.objects]
+    items = [
+        RenderItem(obj.shape, T_cam_world @ obj.T_world_obj, obj.instance_id, nocs=obj.class_id > 0)
+        for obj in scene.objects
+    ]
     items += [RenderItem(shape, T_cam_world, **opts) for shape, opts in scene.background]
-    lights = [Light(T_cam_world[:3, :3] @ p + T_cam_world[:3, 3], c)
-              for p, c in scene.lights_world]
+    lights = [Light(T_cam_world[:3, :3] @ p + T_cam_world[:3, 3], c) for p, c in scene.lights_world]
     raw = renderer.render(items, lights, scene.ambient)
 
     mask = raw.instance.astype(np.int32)
@@ -68,8 +70,13 @@ def render_frame(
 
     coord = np.where(raw.nocs_valid[..., None] & (mask[..., None] > 0), raw.nocs, 0.0)
     color = raw.color if noise is None else _camera_noise(raw.color, rng)
-    depth = raw.depth if noise is None else apply_depth_noise(
-        raw.depth, raw.color, intrinsics.K, rng, noise, incidence=raw.incidence)
+    depth = (
+        raw.depth
+        if noise is None
+        else apply_depth_noise(
+            raw.depth, raw.color, intrinsics.K, rng, noise, incidence=raw.incidence
+        )
+    )
     RTs, scales, handles, bboxes = [], [], [], []
     for obj in rows:
         size = obj.shape.size
@@ -98,6 +105,11 @@ def render_frame(
         scales=np.array(scales, np.float64).reshape(n, 3),
         handle_visibility=np.array(handles, np.int32),
         bboxes=np.array(bboxes, np.int32).reshape(n, 4),
-        extras={"distractors": [(o.instance_id, o.shape.instance) for o in scene.objects
-                                if o.class_id == 0 and counts[o.instance_id] >= MIN_VISIBLE_PIXELS]},
+        extras={
+            "distractors": [
+                (o.instance_id, o.shape.instance)
+                for o in scene.objects
+                if o.class_id == 0 and counts[o.instance_id] >= MIN_VISIBLE_PIXELS
+            ]
+        },
     )

@@ -31,8 +31,14 @@ from cass.datasets.encoding import (
 )
 from cass.datasets.record import FrameRecord
 
-__all__ = ["frame_paths", "write_frame", "frame_is_complete", "model_dir", "write_model",
-           "DISTRACTOR_SYNSET"]
+__all__ = [
+    "frame_paths",
+    "write_frame",
+    "frame_is_complete",
+    "model_dir",
+    "write_model",
+    "DISTRACTOR_SYNSET",
+]
 
 DISTRACTOR_SYNSET = "00000000"
 
@@ -52,8 +58,7 @@ def frame_is_complete(root: str | Path, split: str, scene: int, frame: int) -> b
     return all(p.is_file() for p in frame_paths(root, split, scene, frame).values())
 
 
-def write_frame(root: str | Path, split: str, scene: int, frame: int,
-                record: FrameRecord) -> None:
+def write_frame(root: str | Path, split: str, scene: int, frame: int, record: FrameRecord) -> None:
     """Write ``record`` as frame ``frame`` of scene ``scene``; the gt pickle goes last."""
     paths = frame_paths(root, split, scene, frame)
     atomic_write_bytes(paths["color"], encode_png(np.ascontiguousarray(record.color[..., ::-1])))
@@ -61,8 +66,10 @@ def write_frame(root: str | Path, split: str, scene: int, frame: int,
     atomic_write_bytes(paths["mask"], encode_png(mask_to_png(record.mask)))
     valid = np.isin(record.mask, record.instance_ids)
     atomic_write_bytes(paths["coord"], encode_png(coord_to_png(record.coord, valid)))
-    meta = [MetaLine(i, c, by_id(c).synset, m)
-            for i, c, m in zip(record.instance_ids, record.class_ids, record.model_ids)]
+    meta = [
+        MetaLine(i, c, by_id(c).synset, m)
+        for i, c, m in zip(record.instance_ids, record.class_ids, record.model_ids, strict=True)
+    ]
     meta += [MetaLine(i, 0, DISTRACTOR_SYNSET, m) for i, m in record.extras.get("distractors", [])]
     atomic_write_text(paths["meta"], format_meta(sorted(meta)))
     gt = record.gt_dict()
@@ -77,18 +84,11 @@ def model_dir(root: str | Path, split: str, category: str, model_id: str) -> Pat
 
 def write_model(root: str | Path, split: str, shape, points: np.ndarray) -> None:
     """Write a shape's canonical mesh (OBJ), surface cloud ``(M, 3)`` and metric size."""
-    import io
-
-    import trimesh
+    from cass.shapes.export import write_cloud, write_mesh
 
     folder = model_dir(root, split, shape.category, shape.instance)
-    if (folder / "points.npy").is_file():
+    if (folder / "points.npy").is_file():  # written last: the model is complete
         return
-    mesh = trimesh.Trimesh(shape.vertices, shape.faces,
-                           vertex_colors=np.rint(shape.colors * 255).astype(np.uint8),
-                           process=False)
-    atomic_write_text(folder / "model.obj", trimesh.exchange.obj.export_obj(mesh))
+    write_mesh(shape, folder / "model.obj")
     atomic_write_text(folder / "size.txt", " ".join(f"{v:.6f}" for v in shape.size) + "\n")
-    buf = io.BytesIO()
-    np.save(buf, np.asarray(points, np.float32))
-    atomic_write_bytes(folder / "points.npy", buf.getvalue())
+    write_cloud(points, folder / "points.npy")

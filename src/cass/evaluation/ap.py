@@ -4,34 +4,45 @@ Per class, over all images: sort the predictions by descending score; precision
 ``tp / (i + 1)`` (float64) and recall ``tp / n_gt`` (computed in float32, as the reference
 does); pad with ``(recall 0, precision 0)`` at the start and ``(recall 1, precision 0)`` at
 the end; make precision monotone from the right; sum ``delta recall * precision`` over the
-points where recall changes (``np.sum`` over exactly the reference's terms, so the
-floating-point result is the same to the last bit). Many thresholds are handled at once:
-sorting, cumulative sums and the monotone envelope are vectorised over them.
+points where recall changes.
+
+Only the true positives matter: recall changes exactly at them (and, when some ground truth
+is never found, at the end pad, where the envelope is 0), and the monotone envelope at a
+true positive is the maximum precision of the true positives from it on (a false positive
+never has a higher precision than the true positive before it). So each threshold costs
+O(true positives), and the final ``np.sum`` runs over exactly the reference's terms, in the
+reference's order, so the floating-point result is the same to the last bit.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["average_precision"]
-
-_CHUNK = 256
+__all__ = ["average_precision", "ap_from_ranks"]
 
 
-def _ap_rows(tp: np.ndarray, n_gt: int) -> np.ndarray:
-    """AP of each row of ``tp`` ``(R, N)``: bool, predictions already in score order."""
-    n_rows, n = tp.shape
-    cum = np.cumsum(tp, axis=1)
-    precision = np.zeros((n_rows, n + 2), dtype=np.float64)
-    precision[:, 1:-1] = cum / (np.arange(n) + 1)
-    recall = np.zeros((n_rows, n + 2), dtype=np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        recall[:, 1:-1] = cum.astype(np.float32) / np.float32(n_gt)
-    recall[:, -1] = 1.0
-    precision = np.maximum.accumulate(precision[:, ::-1], axis=1)[:, ::-1]
-    changed = recall[:, :-1] != recall[:, 1:]
-    terms = (recall[:, 1:] - recall[:, :-1]) * precision[:, 1:]
-    return np.array([np.sum(terms[r][changed[r]]) for r in range(n_rows)], dtype=np.float64)
+def ap_from_ranks(tp_positions: np.ndarray, n_gt: int) -> float:
+    """AP of one ranking given the 0-based ranks of its true positives.
+
+    Args:
+        tp_positions: ``(m,)`` increasing 0-based ranks (in descending score order) of the
+            true positives.
+        n_gt: number of ground truths (> 0).
+
+    Returns:
+        The AP, a float in ``[0, 1]``.
+    """
+    m = len(tp_positions)
+    if m == 0:
+        return 0.0
+    found = np.arange(1, m + 1)
+    precision = found / (np.asarray(tp_positions) + 1)
+    envelope = np.maximum.accumulate(precision[::-1])[::-1]
+    recall = (found.astype(np.float32) / np.float32(n_gt)).astype(np.float64)
+    terms = np.diff(recall, prepend=0.0) * envelope
+    if recall[-1] != 1.0:
+        terms = np.append(terms, (1.0 - recall[-1]) * 0.0)
+    return float(np.sum(terms))
 
 
 def average_precision(matched: np.ndarray, scores: np.ndarray, n_gt: int) -> np.ndarray:
@@ -53,8 +64,11 @@ def average_precision(matched: np.ndarray, scores: np.ndarray, n_gt: int) -> np.
     if n_gt == 0:
         return np.full(batch, np.nan)
     order = np.argsort(scores)[::-1]
-    flat = matched.reshape(-1, matched.shape[-1])[:, order]
-    out = np.empty(flat.shape[0], dtype=np.float64)
-    for start in range(0, flat.shape[0], _CHUNK):
-        out[start : start + _CHUNK] = _ap_rows(flat[start : start + _CHUNK], n_gt)
+    flat = matched.reshape(int(np.prod(batch)), matched.shape[-1])[:, order]
+    rows, cols = np.nonzero(flat)
+    bounds = np.searchsorted(rows, np.arange(flat.shape[0] + 1))
+    out = np.array(
+        [ap_from_ranks(cols[bounds[r] : bounds[r + 1]], n_gt) for r in range(flat.shape[0])],
+        dtype=np.float64,
+    )
     return out.reshape(batch)

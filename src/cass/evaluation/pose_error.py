@@ -42,7 +42,9 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a[:, None, :] @ b[:, :, None])[:, 0, 0]
 
 
-def rotation_error_deg(pred_RTs: np.ndarray, gt_RTs: np.ndarray, symmetric: np.ndarray) -> np.ndarray:
+def rotation_error_deg(
+    pred_RTs: np.ndarray, gt_RTs: np.ndarray, symmetric: np.ndarray
+) -> np.ndarray:
     """Rotation error in degrees of ``K`` pose pairs.
 
     Args:

@@ -24,13 +24,15 @@ __all__ = [
 def _flat(a: np.ndarray, tail: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, ...]]:
     a = np.asarray(a, dtype=np.float64)
     if a.shape[a.ndim - len(tail) :] != tail:
-        raise ValueError(f"expected an array of shape (..., {', '.join(map(str, tail))}), got {a.shape}")
+        raise ValueError(
+            f"expected an array of shape (..., {', '.join(map(str, tail))}), got {a.shape}"
+        )
     batch = a.shape[: a.ndim - len(tail)]
     return a.reshape((-1, *tail)), batch
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Unit (or unnormalised, non-zero) quaternions ``(..., 4)`` ``(w,x,y,z)`` -> ``(..., 3, 3)``."""
+    """Quaternions ``(..., 4)`` ``(w,x,y,z)``, unit or not (non-zero) -> ``(..., 3, 3)``."""
     flat, batch = _flat(q, (4,))
     return Rotation.from_quat(flat, scalar_first=True).as_matrix().reshape(*batch, 3, 3)
 
@@ -59,7 +61,9 @@ def rotation_about_y(theta: np.ndarray | float) -> np.ndarray:
     t = np.asarray(theta, dtype=np.float64)
     c, s = np.cos(t), np.sin(t)
     z, o = np.zeros_like(t), np.ones_like(t)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
+    return np.stack(
+        [np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2
+    )
 
 
 def rotation_angle(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:

@@ -119,8 +119,14 @@ class Renderer:
         near, far: clipping distances, metres.
     """
 
-    def __init__(self, K: np.ndarray, width: int = 640, height: int = 480,
-                 near: float = 0.05, far: float = 20.0):
+    def __init__(
+        self,
+        K: np.ndarray,
+        width: int = 640,
+        height: int = 480,
+        near: float = 0.05,
+        far: float = 20.0,
+    ):
         import moderngl
 
         os.environ.setdefault("LP_NUM_THREADS", "1")
@@ -154,8 +160,10 @@ class Renderer:
             ibo = self.ctx.buffer(shape.faces.astype("i4").tobytes())
             vao = self.ctx.vertex_array(
                 self.program,
-                [(vbo, "3f 3f 3f 1f", "in_position", "in_normal", "in_color", "in_specular"),
-                 (pbo, "1i", "in_part")],
+                [
+                    (vbo, "3f 3f 3f 1f", "in_position", "in_normal", "in_color", "in_specular"),
+                    (pbo, "1i", "in_part"),
+                ],
                 index_buffer=ibo,
                 index_element_size=4,
             )
@@ -178,8 +186,7 @@ class Renderer:
             for key in [k for k in cache if k.startswith(prefix)]:
                 cache.pop(key).release()
 
-    def render(self, items: list[RenderItem], lights: list[Light],
-               ambient: np.ndarray) -> Frame:
+    def render(self, items: list[RenderItem], lights: list[Light], ambient: np.ndarray) -> Frame:
         """Draw ``items`` and read back every target as a :class:`Frame`."""
         if len(lights) > MAX_LIGHTS:
             raise ValueError(f"at most {MAX_LIGHTS} lights, got {len(lights)}")

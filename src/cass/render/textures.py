@@ -77,8 +77,7 @@ def plain(rng: np.random.Generator, size: int = 16) -> np.ndarray:
     return _to_u8(a * (0.95 + 0.05 * _smooth_noise(rng, size, 4))[..., None])
 
 
-TEXTURES = {"wood": wood, "tiles": tiles, "mottled": mottled, "stripes": stripes,
-            "plain": plain}
+TEXTURES = {"wood": wood, "tiles": tiles, "mottled": mottled, "stripes": stripes, "plain": plain}
 
 
 def random_texture(rng: np.random.Generator, kinds: tuple[str, ...]) -> np.ndarray:

@@ -63,8 +63,10 @@ class MeshBuilder:
         shape = b.build("mug", "seed00001", meta={"kind": "tapered"})
     """
 
-    def __init__(self) -> None:
+    def __init__(self, cover_depth: float = 1e-3) -> None:
         self._pieces: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]] = []
+        self._solids: list[tuple[int, object]] = []
+        self.cover_depth = float(cover_depth)
 
     @property
     def n_faces(self) -> int:
@@ -80,6 +82,7 @@ class MeshBuilder:
         specular,
         part: int = PART_BODY,
         orient: bool = True,
+        solid=None,
     ) -> None:
         """Add one closed piece.
 
@@ -91,6 +94,9 @@ class MeshBuilder:
             specular: a scalar or ``(V,)`` specular strength in [0, 1].
             part: part label for all vertices (``PART_BODY`` or ``PART_HANDLE``).
             orient: flip the winding if the piece encloses a negative volume.
+            solid: optional signed distance function of the piece (see
+                :mod:`cass.shapes.solids`), in the same frame as ``vertices``. Faces of other
+                pieces more than ``cover_depth`` inside it are flagged ``Shape.interior``.
         """
         v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
         f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
@@ -99,10 +105,16 @@ class MeshBuilder:
         c = np.asarray(colors, dtype=np.float64)
         c = np.broadcast_to(c, (len(v), 3)) if c.ndim == 1 else c.reshape(len(v), 3)
         s = np.broadcast_to(np.asarray(specular, dtype=np.float64), (len(v),))
+        if solid is not None:
+            self._solids.append((len(self._pieces), solid))
         self._pieces.append((name, v, f, np.clip(c, 0, 1), np.clip(s, 0, 1), int(part)))
 
     def build(self, category: str, instance: str, meta: dict | None = None) -> Shape:
         """Concatenate the pieces, centre the tight box on the origin and return the Shape.
+
+        Faces lying entirely (centroid and corners) deeper than ``cover_depth`` inside another
+        piece that was added with a ``solid`` are flagged in ``Shape.interior`` (``None``
+        when no piece has a solid).
 
         ``meta`` gets ``components``: one ``{"name", "part", "faces": [start, stop],
         "vertices": [start, stop]}`` record per piece, in the order they were added.
@@ -118,11 +130,35 @@ class MeshBuilder:
             spec.append(s)
             parts.append(np.full(len(v), part, dtype=np.int32))
             comps.append(
-                {"name": name, "part": part, "faces": [nf, nf + len(f)], "vertices": [nv, nv + len(v)]}
+                {
+                    "name": name,
+                    "part": part,
+                    "faces": [nf, nf + len(f)],
+                    "vertices": [nv, nv + len(v)],
+                }
             )
             nv += len(v)
             nf += len(f)
         v = np.concatenate(verts)
+        f = np.concatenate(faces)
+        interior = None
+        if self._solids:
+            centroid = v[f].mean(1)
+            owner = np.repeat(np.arange(len(self._pieces)), [len(p[2]) for p in self._pieces])
+            interior = np.zeros(len(f), dtype=bool)
+            for k, sdf in self._solids:
+                # only centroids inside the solid's box (shrunk by the depth) can be covered
+                lo = self._pieces[k][1].min(0) + self.cover_depth
+                hi = self._pieces[k][1].max(0) - self.cover_depth
+                near = np.all((centroid > lo) & (centroid < hi), axis=1)
+                test = near & ~interior & (owner != k)
+                if test.any():
+                    # covered only if the whole face is: its centroid and its three corners
+                    idx = np.nonzero(test)[0]
+                    deep = sdf(centroid[idx]) < -self.cover_depth
+                    idx = idx[deep]
+                    corners = sdf(v[f[idx]].reshape(-1, 3)).reshape(-1, 3)
+                    interior[idx[np.all(corners < -self.cover_depth, axis=1)]] = True
         v = v - (v.min(0) + v.max(0)) / 2.0
         meta = jsonable(dict(meta or {}))
         meta["components"] = comps
@@ -130,9 +166,10 @@ class MeshBuilder:
             category=category,
             instance=instance,
             vertices=v,
-            faces=np.concatenate(faces),
+            faces=f,
             colors=np.concatenate(cols),
             parts=np.concatenate(parts),
             specular=np.concatenate(spec),
             meta=meta,
+            interior=interior,
         )

@@ -75,7 +75,12 @@ PALETTES: dict[str, tuple[tuple[float, float, float], ...]] = {
         (0.20, 0.28, 0.45),
     ),
     "camera": ((0.05, 0.05, 0.05), (0.09, 0.09, 0.10), (0.13, 0.13, 0.14), (0.18, 0.18, 0.19)),
-    "camera_accent": ((0.75, 0.75, 0.77), (0.60, 0.10, 0.08), (0.55, 0.45, 0.35), (0.90, 0.90, 0.88)),
+    "camera_accent": (
+        (0.75, 0.75, 0.77),
+        (0.60, 0.10, 0.08),
+        (0.55, 0.45, 0.35),
+        (0.90, 0.90, 0.88),
+    ),
     "wood": ((0.55, 0.36, 0.20), (0.65, 0.45, 0.26), (0.42, 0.26, 0.14), (0.72, 0.55, 0.36)),
     "paper": ((0.93, 0.91, 0.84), (0.96, 0.95, 0.92), (0.90, 0.86, 0.76)),
 }
@@ -190,8 +195,13 @@ class LabelDesign:
 
     @property
     def v_breaks(self) -> list[float]:
-        """Heights (in v) where the design changes along the whole width: band edges."""
-        return sorted({float(b) for v0, v1, _ in self.bands for b in (v0, v1)})
+        """Heights (in v) where the design changes: band and block edges, sorted.
+
+        Generators put mesh rings on these heights so the printed edges stay sharp.
+        """
+        edges = {float(b) for v0, v1, _ in self.bands for b in (v0, v1)}
+        edges |= {float(b) for _, _, v0, v1, _ in self.blocks for b in (v0, v1)}
+        return sorted(e for e in edges if 0.0 < e < 1.0)
 
 
 def random_label(
@@ -205,8 +215,10 @@ def random_label(
         wrap: the label goes all round (repeat the title panel on the far side).
         background: ``(3,)`` base colour, drawn at random when omitted.
     """
-    bg = np.asarray(background, float) if background is not None else (
-        vivid(rng) if rng.random() < 0.6 else pastel(rng)
+    bg = (
+        np.asarray(background, float)
+        if background is not None
+        else (vivid(rng) if rng.random() < 0.6 else pastel(rng))
     )
     light = float(bg.mean()) > 0.55
     ink = np.array([0.05, 0.05, 0.06]) if light else np.array([0.96, 0.96, 0.94])

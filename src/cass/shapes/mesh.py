@@ -30,6 +30,9 @@ class Shape:
         parts: ``(V,)`` int32 part label per vertex (``PART_BODY``, ``PART_HANDLE``).
         specular: ``(V,)`` float32 specular strength in [0, 1] (0 = matte, 1 = glossy).
         meta: free-form generator parameters (for reproducibility and debugging).
+        interior: optional ``(F,)`` bool, true for faces covered by another closed part
+            (e.g. the back of a lens sunk into a camera body). They stay in the mesh (the
+            parts remain closed) but surface sampling skips them. ``None``: no such faces.
     """
 
     category: str
@@ -40,6 +43,7 @@ class Shape:
     parts: np.ndarray
     specular: np.ndarray
     meta: dict = field(default_factory=dict)
+    interior: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32)
@@ -60,6 +64,13 @@ class Shape:
                     f"shape {self.category}/{self.instance}: {name} has {len(arr)} rows, "
                     f"expected one per vertex ({v})"
                 )
+        if self.interior is not None:
+            self.interior = np.ascontiguousarray(self.interior, dtype=bool)
+            if self.interior.shape != (len(self.faces),):
+                raise ValueError(
+                    f"shape {self.category}/{self.instance}: interior has shape "
+                    f"{self.interior.shape}, expected one flag per face ({len(self.faces)},)"
+                )
 
     @property
     def size(self) -> np.ndarray:
@@ -70,3 +81,29 @@ class Shape:
     def key(self) -> str:
         """``"<category>/<instance>"``, unique across all shapes."""
         return f"{self.category}/{self.instance}"
+
+    def copy(self) -> Shape:
+        """A deep copy (arrays and ``meta``), safe to modify."""
+        import copy
+
+        return Shape(
+            category=self.category,
+            instance=self.instance,
+            vertices=self.vertices.copy(),
+            faces=self.faces.copy(),
+            colors=self.colors.copy(),
+            parts=self.parts.copy(),
+            specular=self.specular.copy(),
+            meta=copy.deepcopy(self.meta),
+            interior=None if self.interior is None else self.interior.copy(),
+        )
+
+    def to_trimesh(self):
+        """A ``trimesh.Trimesh`` of this shape (vertex colours as RGBA uint8, not processed)."""
+        import trimesh
+
+        rgba = np.concatenate(
+            [np.round(np.clip(self.colors, 0, 1) * 255), np.full((len(self.colors), 1), 255)],
+            axis=1,
+        ).astype(np.uint8)
+        return trimesh.Trimesh(self.vertices, self.faces, vertex_colors=rgba, process=False)

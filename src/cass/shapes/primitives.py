@@ -29,13 +29,15 @@ def axis_coords(
     divisions: int = 1,
     breaks=(),
     seam: float = 2e-4,
+    lines=(),
 ) -> np.ndarray:
     """Grid coordinates along one box axis, from ``-half`` to ``half``.
 
     The two end bands of width ``radius`` get ``band`` steps placed so that, once the box
     is rounded by :func:`round_lattice`, they are evenly spaced in angle. The flat middle
     is split into ``divisions`` equal steps, and each value in ``breaks`` adds two lines
-    ``seam`` apart (a sharp boundary for colours painted by position).
+    ``seam`` apart (a sharp boundary for colours painted by position); each value in
+    ``lines`` adds one line (finer cells where another part covers the side).
 
     Returns:
         ``(K,)`` strictly increasing coordinates.
@@ -51,6 +53,7 @@ def axis_coords(
     for b in breaks:
         if -inner + seam < b < inner - seam:
             parts.append(np.array([b - seam / 2, b + seam / 2]))
+    parts.append(np.array([x for x in lines if -inner < x < inner], dtype=np.float64))
     c = np.unique(np.round(np.concatenate(parts), 9))
     keep = np.concatenate([[True], np.diff(c) > 1e-7])
     return c[keep]
@@ -83,7 +86,9 @@ def lattice_box(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray) -> tuple[np.ndar
         # g[u, v] with (u, v, outward axis) right-handed when positive
         a, b = g[:-1, :-1], g[1:, :-1]
         c, d = g[1:, 1:], g[:-1, 1:]
-        f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+        f = np.concatenate(
+            [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+        )
         return f if positive else f[:, ::-1]
 
     faces = [
@@ -125,6 +130,7 @@ def rounded_box(
     band: int = 3,
     divisions=(1, 1, 1),
     breaks=((), (), ()),
+    lines=((), (), ()),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A centred box with rounded edges and corners.
 
@@ -134,6 +140,7 @@ def rounded_box(
         band: angular steps per quarter of the rounded edges (each side does 45 degrees).
         divisions: ``(3,)`` steps across the flat part of each axis.
         breaks: per axis, coordinates of sharp colour boundaries (see :func:`axis_coords`).
+        lines: per axis, coordinates of extra single grid lines.
 
     Returns:
         ``vertices (V, 3)``, ``faces (F, 3)``, and ``flat (V, 3)``: each vertex's position
@@ -142,7 +149,8 @@ def rounded_box(
     half = np.asarray(half, dtype=np.float64)
     radius = float(min(radius, half.min()))
     coords = [
-        axis_coords(half[i], radius, band, divisions[i], breaks[i]) for i in range(3)
+        axis_coords(half[i], radius, band, divisions[i], breaks[i], lines=lines[i])
+        for i in range(3)
     ]
     flat, faces = lattice_box(*coords)
     return round_lattice(flat, half, radius), faces, flat

@@ -117,17 +117,6 @@ class Profile:
         """``(P,)`` material index per profile point."""
         return np.asarray(self._mat, dtype=np.int64)
 
-    def radius_at(self, y: float, first: bool = True) -> float:
-        """Radius where the profile first (or last) crosses height ``y`` (linear interpolation)."""
-        p = self.points()
-        idx = range(len(p) - 1) if first else range(len(p) - 2, -1, -1)
-        for i in idx:
-            (r0, y0), (r1, y1) = p[i], p[i + 1]
-            if min(y0, y1) <= y <= max(y0, y1) and abs(y1 - y0) > 1e-12:
-                t = (y - y0) / (y1 - y0)
-                return float(r0 + t * (r1 - r0))
-        raise ValueError(f"profile does not reach height {y}")
-
 
 @dataclass
 class Revolved:

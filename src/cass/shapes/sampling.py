@@ -68,7 +68,12 @@ def _rng(seed) -> np.random.Generator:
 
 
 def sample_surface(
-    vertices: np.ndarray, faces: np.ndarray, n: int, seed=0, name: str = "mesh"
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    n: int,
+    seed=0,
+    name: str = "mesh",
+    skip: np.ndarray | None = None,
 ) -> SurfaceSample:
     """Draw ``n`` points uniformly by area on a triangle mesh.
 
@@ -81,6 +86,8 @@ def sample_surface(
         n: number of points, > 0.
         seed: a non-negative int or a ``numpy.random.Generator``.
         name: what to call the mesh in error messages.
+        skip: optional ``(F,)`` bool, faces to leave out (``Shape.interior``: surface
+            covered by another part). Ignored if it would leave nothing.
 
     Returns:
         A :class:`SurfaceSample` with ``(n, 3)`` points.
@@ -94,6 +101,13 @@ def sample_surface(
     if faces.ndim != 2 or faces.shape[1:] != (3,) or len(faces) == 0:
         raise InputError(f"{name}: cannot sample an empty mesh (expected faces (F>0, 3))")
     areas = face_areas(vertices, faces)
+    if skip is not None:
+        skip = np.asarray(skip, dtype=bool)
+        if skip.shape != (len(faces),):
+            raise InputError(f"{name}: skip must have one flag per face ({len(faces)},)")
+        kept = np.where(skip, 0.0, areas)
+        if kept.sum() > 0:
+            areas = kept
     cdf = np.cumsum(areas)
     total = cdf[-1]
     if not np.isfinite(total) or total <= 0:
@@ -150,6 +164,8 @@ def sample_points(
 ):
     """Sample ``m`` points on a shape's surface, in its canonical frame (metres).
 
+    Faces flagged in ``shape.interior`` (covered by another part) are skipped.
+
     Args:
         shape: the :class:`Shape`.
         m: number of points.
@@ -165,7 +181,7 @@ def sample_points(
     """
     m = _check_count("m (number of points)", m)
     k = m * _check_count("oversample", oversample) if fps else m
-    s = sample_surface(shape.vertices, shape.faces, k, seed, name=shape.key)
+    s = sample_surface(shape.vertices, shape.faces, k, seed, name=shape.key, skip=shape.interior)
     keep = farthest_point_sampling(s.points, m) if fps else np.arange(m)
     pts = s.points[keep].astype(np.float32)
     if not return_colors:
