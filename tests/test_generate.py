@@ -221,3 +221,44 @@ def test_cli_generate_then_show(tmp_path, capsys):
     )
     assert "out of range" in capsys.readouterr().err
     shutil.rmtree(out)
+
+
+def test_user_models_replace_procedural_shapes(tmp_path):
+    """A folder of the user's meshes feeds the scenes: its instances appear in the meta,
+    the ground truth and obj_models, normalised to the canonical frame."""
+    import trimesh
+
+    for name, (r, h) in {"tall": (0.035, 0.15), "squat": (0.05, 0.08)}.items():
+        mesh = trimesh.creation.cylinder(radius=r, height=h, sections=32)
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+        folder = tmp_path / "models" / "can" / "test"
+        folder.mkdir(parents=True, exist_ok=True)
+        mesh.export(folder / f"{name}.obj")
+    out = tmp_path / "data"
+    cfg = GenerateConfig(
+        out=str(out),
+        split="test",
+        frames=3,
+        categories="can",
+        models=str(tmp_path / "models"),
+        intrinsics=SMALL,
+    )
+    generate(cfg, progress=False)
+    expected = {"tall": [0.07, 0.15, 0.07], "squat": [0.1, 0.08, 0.1]}  # metres, y up
+    seen = set()
+    for rec in NocsDataset(out, "test"):
+        seen.update(rec.model_ids)
+        for model, size in zip(rec.model_ids, rec.sizes, strict=True):
+            np.testing.assert_allclose(size, expected[model], atol=2e-3)  # 32-gon vs circle
+    assert seen and seen <= {"tall", "squat"}
+    clouds = list((out / "obj_models" / "test").glob("*/*/points.npy"))
+    assert {p.parent.name for p in clouds} == seen
+
+
+def test_models_folder_without_meshes_is_an_error(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="empty"):
+        generate(
+            GenerateConfig(out=str(tmp_path / "d"), frames=1, models=str(tmp_path / "empty")),
+            progress=False,
+        )

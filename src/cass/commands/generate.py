@@ -41,6 +41,12 @@ def add_parser(sub) -> None:
         "--intrinsics", default="camera", help="'camera', 'real' or 'fx,fy,cx,cy' (OpenCV)"
     )
     p.add_argument("--size", default="640x480", help="image WxH")
+    p.add_argument(
+        "--models",
+        default="",
+        help="folder of your own meshes (ShapeNetCore layout, <category>/*.obj, "
+        "NOCS *_norm.obj); its categories replace the procedural shapes",
+    )
     p.add_argument("--no-noise", action="store_true", help="perfect depth and colour")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -67,6 +73,7 @@ def run(args) -> int:
         points=args.points,
         noise=not args.no_noise,
         intrinsics=Intrinsics.parse(args.intrinsics, w, h),
+        models=args.models,
     )
     stats = generate(cfg, workers=args.workers, shard=_shard(args.shard), progress=not args.quiet)
     print(

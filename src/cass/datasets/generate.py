@@ -12,6 +12,7 @@ import functools
 import json
 import multiprocessing as mp
 import os
+import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -48,6 +49,9 @@ class GenerateConfig:
         points: surface points per canonical model cloud.
         noise: whether depth-sensor and camera noise are applied.
         intrinsics: the camera; any OpenCV K.
+        models: optional folder of user meshes (ShapeNetCore layout, per-category folders,
+            NOCS ``*_norm.obj``; see :class:`cass.shapes.ModelDirectory`); its categories
+            are drawn from it instead of the procedural generators.
         scene: scene sampling ranges.
     """
 
@@ -61,6 +65,7 @@ class GenerateConfig:
     points: int = 500
     noise: bool = True
     intrinsics: Intrinsics = Intrinsics(577.5, 577.5, 319.5, 239.5)
+    models: str = ""
     scene: SceneConfig = field(default_factory=SceneConfig)
 
     def validate(self) -> None:
@@ -74,6 +79,8 @@ class GenerateConfig:
         if self.seed < 0:
             raise InputError(f"--seed {self.seed}: must be >= 0")
         resolve(self.categories)
+        if self.models:
+            _model_source(self.models)  # raises InputError for a folder without models
         try:
             self.scene.validate()
         except ValueError as exc:
@@ -121,6 +128,22 @@ def _pool_seeds(split: str, n: int) -> tuple[int, ...]:
     return tuple(int(s) for s in instance_seeds(split, n))
 
 
+@functools.lru_cache(maxsize=4)
+def _model_source(root: str):
+    from cass.shapes.library import ModelDirectory
+
+    return ModelDirectory(root)
+
+
+def _cloud_seed(shape) -> int:
+    """Procedural instances use their seed (as shapes.canonical_clouds does), others a hash."""
+    from cass.shapes.registry import seed_of
+
+    if shape.instance.startswith("seed") and shape.instance[4:].isdigit():
+        return seed_of(shape.instance)
+    return zlib.crc32(shape.key.encode())
+
+
 def _renderer(cfg: GenerateConfig):
     from cass.render.renderer import Renderer
 
@@ -138,7 +161,6 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
     """Render the missing frames of one scene; returns how many were written."""
     from cass.datasets.synthesis import render_frame
     from cass.render.noise import DepthNoise
-    from cass.shapes.registry import seed_of
     from cass.shapes.sampling import sample_points
 
     todo = [
@@ -151,7 +173,11 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
     split_id = SPLIT_INDEX[cfg.split]
     categories = resolve(cfg.categories)
 
+    source = _model_source(cfg.models) if cfg.models else None
+
     def pick(category: str, rng: np.random.Generator):
+        if source is not None and source.instances(category, cfg.split):
+            return source.draw(category, rng, cfg.split)
         seeds = _pool_seeds(cfg.split, DISTRACTOR_POOL if category == "distractor" else cfg.pool)
         return _shape(category, seeds[int(rng.integers(len(seeds)))])
 
@@ -160,7 +186,7 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
     for obj in scene.objects:
         if obj.class_id > 0:
             # the same cloud as shapes.canonical_clouds gives for this instance
-            points = sample_points(obj.shape, cfg.points, seed=seed_of(obj.shape.instance))
+            points = sample_points(obj.shape, cfg.points, seed=_cloud_seed(obj.shape))
             write_model(cfg.out, cfg.split, obj.shape, points)
     renderer = _renderer(cfg)
     noise = DepthNoise() if cfg.noise else None
