@@ -115,8 +115,13 @@ def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
     thick = rng.uniform(0.025, 0.05)
     parts = []
 
-    def add(mesh, name, kinds, scale, specular, tint=(1.0, 1.0, 1.0)):
-        opts = {"texture": random_texture(rng, kinds), "texture_scale": scale} if kinds else {}
+    def add(mesh, name, kinds, scale, specular, tint=None):
+        opts = {}
+        if kinds:
+            tex_key, tex = random_texture(rng, kinds)
+            opts = {"texture": tex, "texture_key": tex_key, "texture_scale": scale}
+        if tint is None:  # vary the bank textures' colours
+            tint = rng.uniform(0.7, 1.0) * rng.uniform(0.85, 1.0, 3)
         parts.append((_solid(mesh, f"{key}/{name}", tint, specular), opts))
 
     top = trimesh.creation.box((w, thick, d))
@@ -141,9 +146,9 @@ def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
     floor.apply_translation((0, -height - 0.01, 0))
     add(floor, "floor", ("tiles", "wood", "mottled"), rng.uniform(0.2, 1.0), 0.1)
     wall_h = 2.8
-    wall_kinds = ("plain", "stripes", "mottled")
-    wall_texture = random_texture(rng, wall_kinds)
+    wall_key, wall_texture = random_texture(rng, ("plain", "stripes", "mottled"))
     wall_scale = rng.uniform(0.2, 0.8)
+    wall_tint = rng.uniform(0.75, 1.0) * rng.uniform(0.85, 1.0, 3)
     for axis in (0, 2):
         for sign in (-1, 1):
             ext = [2 * room, wall_h, 2 * room]
@@ -152,16 +157,8 @@ def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
             off = [0.0, -height + wall_h / 2, 0.0]
             off[axis] = sign * room
             wall.apply_translation(off)
-            parts.append(
-                (
-                    _solid(wall, f"{key}/wall{axis}{sign}", (1.0, 1.0, 1.0), 0.0),
-                    {
-                        "texture": wall_texture,
-                        "texture_scale": wall_scale,
-                        "texture_key": f"background/{key}/walls",
-                    },
-                )
-            )
+            opts = {"texture": wall_texture, "texture_key": wall_key, "texture_scale": wall_scale}
+            parts.append((_solid(wall, f"{key}/wall{axis}{sign}", wall_tint, 0.0), opts))
     return parts, (w / 2, d / 2), height
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy.ndimage import find_objects
 
 from cass.datasets.record import FrameRecord
 from cass.datasets.scene import Scene
@@ -57,16 +58,16 @@ def render_frame(
     lights = [Light(T_cam_world[:3, :3] @ p + T_cam_world[:3, 3], c) for p, c in scene.lights_world]
     raw = renderer.render(items, lights, scene.ambient)
 
-    mask = raw.instance.astype(np.int32)
-    counts = np.bincount(mask.ravel(), minlength=256)
-    rows = []
+    # one pass over the image for every per-instance statistic
+    counts = np.bincount(raw.instance.ravel(), minlength=256)
+    kept = np.zeros(256, np.int32)  # instance id -> id in the mask (0: dropped)
     for obj in scene.objects:
-        if counts[obj.instance_id] < MIN_VISIBLE_PIXELS:
-            mask[mask == obj.instance_id] = 0
-            continue
-        if obj.class_id == 0:
-            continue
-        rows.append(obj)
+        if counts[obj.instance_id] >= MIN_VISIBLE_PIXELS:
+            kept[obj.instance_id] = obj.instance_id
+    mask = kept[raw.instance]
+    rows = [o for o in scene.objects if o.class_id > 0 and kept[o.instance_id]]
+    handle_pixels = np.bincount(mask[raw.part == PART_HANDLE], minlength=256)
+    boxes = find_objects(mask, max_label=255)  # slices of each id's bounding box
 
     coord = np.where(raw.nocs_valid[..., None] & (mask[..., None] > 0), raw.nocs, 0.0)
     color = raw.color if noise is None else _camera_noise(raw.color, rng)
@@ -85,11 +86,10 @@ def render_frame(
         T[:3, :3] *= diag
         RTs.append(T)
         scales.append(size / diag)
-        here = mask == obj.instance_id
-        visible_handle = bool(np.any(here & (raw.part == PART_HANDLE)))
-        handles.append(0 if obj.shape.category == "mug" and not visible_handle else 1)
-        ys, xs = np.nonzero(here)
-        bboxes.append((ys.min(), xs.min(), ys.max() + 1, xs.max() + 1))
+        hidden_handle = obj.shape.category == "mug" and handle_pixels[obj.instance_id] == 0
+        handles.append(0 if hidden_handle else 1)
+        ys, xs = boxes[obj.instance_id - 1]
+        bboxes.append((ys.start, xs.start, ys.stop, xs.stop))
     n = len(rows)
     return FrameRecord(
         name=name,
@@ -109,7 +109,7 @@ def render_frame(
             "distractors": [
                 (o.instance_id, o.shape.instance)
                 for o in scene.objects
-                if o.class_id == 0 and counts[o.instance_id] >= MIN_VISIBLE_PIXELS
+                if o.class_id == 0 and kept[o.instance_id]
             ]
         },
     )

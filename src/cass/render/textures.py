@@ -1,15 +1,31 @@
 """Procedural material textures for the scene's table, floor and walls (numpy + OpenCV).
 
-Each function returns a tileable-enough ``(S, S, 3)`` uint8 RGB albedo image; the renderer
-maps it planarly onto background meshes. Everything is drawn from the given generator.
+Each generator returns a ``(S, S, 3)`` uint8 RGB albedo image drawn from the given random
+generator; the renderer maps it planarly onto background meshes. Scenes pick from a fixed
+bank of :data:`VARIANTS` textures per kind (the same in every process), so a renderer
+uploads each texture once, and vary them further by tint and scale.
 """
 
 from __future__ import annotations
 
+import functools
+import zlib
+
 import cv2
 import numpy as np
 
-__all__ = ["wood", "tiles", "mottled", "stripes", "plain", "random_texture"]
+__all__ = [
+    "wood",
+    "tiles",
+    "mottled",
+    "stripes",
+    "plain",
+    "bank_texture",
+    "random_texture",
+    "VARIANTS",
+]
+
+VARIANTS = 24
 
 
 def _smooth_noise(rng: np.random.Generator, size: int, cells: int) -> np.ndarray:
@@ -80,6 +96,21 @@ def plain(rng: np.random.Generator, size: int = 16) -> np.ndarray:
 TEXTURES = {"wood": wood, "tiles": tiles, "mottled": mottled, "stripes": stripes, "plain": plain}
 
 
-def random_texture(rng: np.random.Generator, kinds: tuple[str, ...]) -> np.ndarray:
-    """A texture of a kind drawn uniformly from ``kinds``."""
-    return TEXTURES[kinds[int(rng.integers(len(kinds)))]](rng)
+@functools.lru_cache(maxsize=len(TEXTURES) * VARIANTS)
+def bank_texture(kind: str, variant: int) -> np.ndarray:
+    """Texture ``variant`` (0 .. VARIANTS-1) of ``kind``: a pure function of its arguments."""
+    rng = np.random.default_rng([zlib.crc32(kind.encode()), variant])
+    img = TEXTURES[kind](rng)
+    img.flags.writeable = False
+    return img
+
+
+def random_texture(rng: np.random.Generator, kinds: tuple[str, ...]) -> tuple[str, np.ndarray]:
+    """A bank texture of a kind drawn uniformly from ``kinds``.
+
+    Returns:
+        its cache key (``"texture/<kind>/<variant>"``) and the ``(S, S, 3)`` uint8 image.
+    """
+    kind = kinds[int(rng.integers(len(kinds)))]
+    variant = int(rng.integers(VARIANTS))
+    return f"texture/{kind}/{variant}", bank_texture(kind, variant)
