@@ -18,7 +18,7 @@ from cass.shapes.mesh import Shape
 __all__ = ["Renderer", "RenderItem", "Light", "Frame", "opencv_projection", "vertex_normals"]
 
 MAX_LIGHTS = 2  # must match the shader's constant
-ID_PART_BITS = 16  # the id target holds instance_id * 16 + part
+PART_BITS = 4  # the id target holds instance_id * 16 + part
 
 
 @dataclass
@@ -81,15 +81,16 @@ class Frame:
 def opencv_projection(K: np.ndarray, width: int, height: int, near: float, far: float):
     """``(4, 4)`` clip matrix for OpenCV-frame points (x right, y down, z forward).
 
-    Maps pixel centres exactly: NDC x = 2 (u + 0.5) / W - 1 with u = fx x / z + cx. The row
-    flip is folded in, so framebuffer row 0 (GL's bottom) is image row ``H - 1``.
+    Maps pixel centres exactly: NDC x = 2 (u + 0.5) / W - 1 with u = fx x / z + cx, and
+    likewise NDC y = 2 (v + 0.5) / H - 1, so framebuffer row 0 (GL's first row in memory)
+    is image row 0 and read-back needs no flip.
     """
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     P = np.zeros((4, 4))
     P[0, 0] = 2 * fx / width
     P[0, 2] = 2 * (cx + 0.5) / width - 1
-    P[1, 1] = -2 * fy / height
-    P[1, 2] = 1 - 2 * (cy + 0.5) / height
+    P[1, 1] = 2 * fy / height
+    P[1, 2] = 2 * (cy + 0.5) / height - 1
     P[2, 2] = (far + near) / (far - near)
     P[2, 3] = -2 * far * near / (far - near)
     P[3, 2] = 1.0
@@ -140,7 +141,7 @@ class Renderer:
             self.ctx.renderbuffer(size, 4, dtype="f1"),
             self.ctx.renderbuffer(size, 2, dtype="f4"),
             self.ctx.renderbuffer(size, 1, dtype="i4"),
-            self.ctx.renderbuffer(size, 4, dtype="f2"),  # NOCS: 11-bit mantissa is ample
+            self.ctx.renderbuffer(size, 4, dtype="f4"),  # f2 would need a slow conversion
         ]
         self.fbo = self.ctx.framebuffer(self._targets, self.ctx.depth_renderbuffer(size))
         self.projection = opencv_projection(self.K, self.width, self.height, near, far)
@@ -219,19 +220,19 @@ class Renderer:
         def read(attachment: int, components: int, dtype: str) -> np.ndarray:
             raw = self.fbo.read(components=components, attachment=attachment, dtype=dtype)
             arr = np.frombuffer(raw, dtype=np.dtype(dtype.replace("f1", "u1")))
-            return arr.reshape(h, w, components)[::-1]  # GL rows are bottom-up
+            return arr.reshape(h, w, components)
 
         color = read(0, 3, "f1")
         depth_cos = read(1, 2, "f4")
         ids = read(2, 1, "i4")[..., 0]
-        nocs = read(3, 4, "f2")
-        return Frame(
-            color=np.ascontiguousarray(color),
-            depth=np.ascontiguousarray(depth_cos[..., 0]),
-            incidence=np.ascontiguousarray(depth_cos[..., 1]),
-            instance=ids // ID_PART_BITS,
-            part=ids % ID_PART_BITS,
-            nocs=nocs[..., :3].astype(np.float32),
+        nocs = read(3, 4, "f4")
+        return Frame(  # read-only views of the read-back buffers: no copies
+            color=color,
+            depth=depth_cos[..., 0],
+            incidence=depth_cos[..., 1],
+            instance=ids >> PART_BITS,
+            part=ids & ((1 << PART_BITS) - 1),
+            nocs=nocs[..., :3],
             nocs_valid=nocs[..., 3] > 0.5,
         )
 
