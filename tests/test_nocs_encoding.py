@@ -101,3 +101,16 @@ def test_encode_png_is_deterministic_and_cv2_compatible(tmp_path):
     assert encode_png(img) == encode_png(img.copy())
     (tmp_path / "a.png").write_bytes(encode_png(img))
     np.testing.assert_array_equal(cv2.imread(str(tmp_path / "a.png")), img)
+
+
+def test_atomic_writes_get_normal_file_permissions(tmp_path):
+    import os
+
+    from cass.atomic import atomic_write_text
+
+    atomic_write_text(tmp_path / "a" / "b.txt", "hello")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "a" / "b.txt").stat().st_mode & 0o777 == 0o666 & ~umask
+    assert (tmp_path / "a" / "b.txt").read_text() == "hello"
+    assert [p.name for p in (tmp_path / "a").iterdir()] == ["b.txt"]  # no temp file left

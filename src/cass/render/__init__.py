@@ -1,0 +1,1 @@
+"""Headless rendering: one OpenGL pass for colour, depth, ids and NOCS; sensor noise; textures."""
