@@ -22,7 +22,7 @@ from cass.atomic import atomic_write_text
 from cass.categories import NAMES, resolve
 from cass.datasets.reader import MANIFEST
 from cass.datasets.scene import SceneConfig, make_scene, sample_camera
-from cass.datasets.writer import frame_is_complete, write_frame, write_model
+from cass.datasets.writer import frame_is_complete, model_is_complete, write_frame, write_model
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics
 
@@ -106,7 +106,7 @@ class GenerateConfig:
 
 # --- per-process state (one renderer and one shape cache per worker) -------------------
 
-_STATE: dict = {}
+_RENDERER: dict = {}  # intrinsics -> the process's Renderer (EGL contexts are per process)
 
 
 def _worker_init() -> None:
@@ -147,14 +147,13 @@ def _cloud_seed(shape) -> int:
 def _renderer(cfg: GenerateConfig):
     from cass.render.renderer import Renderer
 
-    key = (cfg.intrinsics,)
-    if _STATE.get("key") != key:
-        if "renderer" in _STATE:
-            _STATE["renderer"].release()
-        K = cfg.intrinsics
-        _STATE["renderer"] = Renderer(K.K, K.width, K.height)
-        _STATE["key"] = key
-    return _STATE["renderer"]
+    K = cfg.intrinsics
+    if K not in _RENDERER:
+        for old in _RENDERER.values():  # one context at a time
+            old.release()
+        _RENDERER.clear()
+        _RENDERER[K] = Renderer(K.K, K.width, K.height)
+    return _RENDERER[K]
 
 
 def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
@@ -184,7 +183,7 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
     rng = np.random.default_rng([cfg.seed, split_id, scene_idx])
     scene = make_scene(rng, categories, pick, cfg.scene, key=f"{cfg.split}/{scene_idx}")
     for obj in scene.objects:
-        if obj.class_id > 0:
+        if obj.class_id > 0 and not model_is_complete(cfg.out, cfg.split, obj.shape):
             # the same cloud as shapes.canonical_clouds gives for this instance
             points = sample_points(obj.shape, cfg.points, seed=_cloud_seed(obj.shape))
             write_model(cfg.out, cfg.split, obj.shape, points)

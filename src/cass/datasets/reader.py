@@ -74,14 +74,11 @@ class NocsDataset:
             real_test`` for the NOCS data.
         camera_depth: for CAMERA frames, ``"composed"`` (with the real background, used by
             SPD and later methods, when the file exists) or ``"synthetic"``.
-        with_poses: compute poses by RANSAC Umeyama when no annotation file has them.
 
     ``len(dataset)`` counts complete frames; ``dataset.skipped`` lists the incomplete ones.
     """
 
-    def __init__(
-        self, root: str | Path, split: str, camera_depth: str = "composed", with_poses: bool = True
-    ):
+    def __init__(self, root: str | Path, split: str, camera_depth: str = "composed"):
         self.root = Path(root)
         self.split = split
         if not self.root.is_dir():
@@ -89,7 +86,6 @@ class NocsDataset:
         if camera_depth not in ("composed", "synthetic"):
             raise InputError(f"camera_depth={camera_depth!r}: expected 'composed' or 'synthetic'")
         self.camera_depth = camera_depth
-        self.with_poses = with_poses
         manifest = self.root / MANIFEST
         if manifest.is_file():
             self.kind = "cass"
@@ -193,9 +189,7 @@ class NocsDataset:
             return _from_gt_pickle(gt_path, annotated, meta, mask)
         if label_path.is_file():
             return _from_label_pickle(label_path, annotated, meta, mask)
-        return _from_nocs_fit(
-            annotated, meta, mask, coord, depth, intr, self.with_poses, ref.path("coord")
-        )
+        return _from_nocs_fit(annotated, meta, mask, coord, depth, intr, ref.path("coord"))
 
 
 def _load_pickle(path: Path) -> dict:
@@ -279,14 +273,12 @@ def _from_label_pickle(path: Path, annotated, meta, mask) -> dict:
     )
 
 
-def _from_nocs_fit(annotated, meta, mask, coord, depth, intr, with_poses, coord_path) -> dict:
+def _from_nocs_fit(annotated, meta, mask, coord, depth, intr, coord_path) -> dict:
     """Poses by RANSAC Umeyama between NOCS map and depth; extents from the NOCS map."""
     ids, RTs, scales = [], [], []
     rng = np.random.default_rng(0)
     for i in annotated:
         m = (mask == i) & (depth > 0)
-        if not with_poses:
-            break
         if m.sum() < 3:
             warnings.warn(f"{coord_path}: instance {i} has < 3 depth pixels; no pose", stacklevel=3)
             continue

@@ -32,6 +32,7 @@ from cass.datasets.encoding import (
 from cass.datasets.record import FrameRecord
 
 __all__ = [
+    "model_is_complete",
     "frame_paths",
     "write_frame",
     "frame_is_complete",
@@ -82,13 +83,16 @@ def model_dir(root: str | Path, split: str, category: str, model_id: str) -> Pat
     return Path(root) / "obj_models" / split / by_name(category).synset / model_id
 
 
+def model_is_complete(root: str | Path, split: str, shape) -> bool:
+    """True when the model files of ``shape`` exist (``points.npy`` is written last)."""
+    return (model_dir(root, split, shape.category, shape.instance) / "points.npy").is_file()
+
+
 def write_model(root: str | Path, split: str, shape, points: np.ndarray) -> None:
     """Write a shape's canonical mesh (OBJ), surface cloud ``(M, 3)`` and metric size."""
     from cass.shapes.export import write_cloud, write_mesh
 
     folder = model_dir(root, split, shape.category, shape.instance)
-    if (folder / "points.npy").is_file():  # written last: the model is complete
-        return
     write_mesh(shape, folder / "model.obj")
     atomic_write_text(folder / "size.txt", " ".join(f"{v:.6f}" for v in shape.size) + "\n")
     write_cloud(points, folder / "points.npy")
