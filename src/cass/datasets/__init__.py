@@ -25,3 +25,27 @@ __all__ = [
     "write_frame",
     "write_model",
 ]
+
+# Torch datasets and batch mixing for training, imported on first use so that the data
+# engine above (and the evaluator that reads its files) never needs torch.
+_LAZY = {
+    "AugmentConfig": "cass.datasets.augment",
+    "InputSpec": "cass.datasets.item",
+    "InstanceDataset": "cass.datasets.instances",
+    "InstanceWindow": "cass.datasets.window",
+    "build_instance_cache": "cass.datasets.instance_cache",
+    "collate_instances": "cass.datasets.instances",
+    "ShapeCloudDataset": "cass.datasets.shape_set",
+    "MixedBatchLoader": "cass.datasets.mixing",
+    "MixedBatchSampler": "cass.datasets.mixing",
+    "collate_mixed": "cass.datasets.mixing",
+}
+__all__ += list(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'cass.datasets' has no attribute {name!r}")

@@ -1,0 +1,49 @@
+"""``cass train``: the three-stage CASS training on a NOCS-format dataset.
+
+Multi-GPU / multi-node: ``torchrun --nproc_per_node K -m cass.cli train ...`` (PyTorch DDP).
+"""
+
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("train", help="train the CASS network (3 stages)", description=__doc__)
+    p.add_argument(
+        "--config", default=None, help="YAML preset (configs/tiny.yaml, cpu.yaml, paper.yaml)"
+    )
+    p.add_argument("--data", required=True, help="dataset root (cass generate output or NOCS)")
+    p.add_argument("--out", required=True, help="run folder (checkpoints, logs, plots)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any config value, e.g. --set optim.lr=3e-4 "
+        "--set model.latent_dim=128 --set schedule.stage1=2000 (repeatable)",
+    )
+    p.add_argument("--no-val", action="store_true", help="skip validation on the val split")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from cass.training import build_model, load_config, train
+    from cass.training.trainer import TrainingError, select_device
+    from cass.training.validate import make_validator
+
+    cfg = load_config(args.config, [f"data.root={args.data}", *args.overrides])
+    _, model_config = build_model(cfg)
+    validate = None if args.no_val else make_validator(cfg, model_config, select_device(cfg.device))
+    try:
+        result = train(
+            cfg, args.out, resume=args.resume, progress=not args.quiet, validate_fn=validate
+        )
+    except TrainingError as exc:
+        from cass.errors import InputError
+
+        raise InputError(str(exc)) from None
+    losses = ", ".join(f"{k} {v:.4g}" for k, v in result["last"].items())
+    print(f"{args.out}: {result['step']} iterations; last losses: {losses}")
+    return 0

@@ -1,0 +1,201 @@
+"""Losses of the CASS network (torch): Chamfer distance, KL divergence, the pose loss.
+
+Pure functions on tensors; device and dtype follow the inputs. Units: point clouds in metres,
+so the Chamfer distance is in square metres and the pose loss in metres. Rotation
+matrices act on column vectors (``x_cam = R @ x_obj + t``); quaternions are scalar first
+``(w, x, y, z)``, as in :mod:`cass.geometry.rotations` (``roma`` uses ``(x, y, z, w)``).
+
+Under ``torch.autocast`` the losses compute in float32 (half-precision inputs are upcast):
+squared distances of metric points lose millimetres in float16.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from cass.errors import InputError
+
+__all__ = [
+    "chamfer_distance",
+    "kl_divergence",
+    "pose_loss",
+    "quaternion_to_matrix",
+    "squared_distances",
+]
+
+
+def _check_cloud(t: Tensor, name: str) -> None:
+    if not isinstance(t, Tensor):
+        raise InputError(f"{name}: expected a torch.Tensor, got {type(t).__name__}")
+    if t.ndim != 3 or t.shape[-1] != 3:
+        raise InputError(f"{name}: expected shape (B, N, 3), got {tuple(t.shape)}")
+
+
+def _full_precision(*tensors: Tensor) -> tuple[Tensor, ...]:
+    # half-precision inputs (autocast) are upcast: squared metric distances need float32
+    low = (torch.float16, torch.bfloat16)
+    return tuple(t.float() if t.dtype in low else t for t in tensors)
+
+
+def _no_autocast(t: Tensor) -> torch.autocast:
+    return torch.autocast(device_type=t.device.type, enabled=False)
+
+
+def squared_distances(x: Tensor, y: Tensor) -> Tensor:
+    """All squared distances between two batches of clouds, ``|x|^2 + |y|^2 - 2 x y^T``.
+
+    The matrix-product form (one batched GEMM) is about twice as fast as ``torch.cdist`` on
+    CPU. Rounding can make it slightly negative, so it is clamped at 0; its gradient is the
+    exact ``2 (x - y)`` away from the clamp.
+
+    Args:
+        x: ``(B, N, 3)`` points.
+        y: ``(B, M, 3)`` points.
+
+    Returns:
+        ``(B, N, M)`` squared distances.
+    """
+    xx = (x * x).sum(-1)
+    yy = (y * y).sum(-1)
+    d2 = torch.baddbmm(xx.unsqueeze(2) + yy.unsqueeze(1), x, y.transpose(1, 2), alpha=-2.0)
+    return d2.clamp_min(0.0)
+
+
+def chamfer_distance(x: Tensor, y: Tensor) -> Tensor:
+    """Symmetric Chamfer distance: mean squared nearest distance x->y plus y->x.
+
+    Args:
+        x: ``(B, N, 3)`` point clouds.
+        y: ``(B, M, 3)`` point clouds (``M`` may differ from ``N``).
+
+    Returns:
+        ``(B,)`` ``mean_i min_j |x_i - y_j|^2 + mean_j min_i |x_i - y_j|^2`` (square units of
+        the input, so m^2 for metric clouds). Zero for identical clouds.
+
+    Raises:
+        InputError: on shapes other than ``(B, N, 3)`` / ``(B, M, 3)`` with equal ``B``.
+    """
+    _check_cloud(x, "chamfer_distance x")
+    _check_cloud(y, "chamfer_distance y")
+    if x.shape[0] != y.shape[0] or x.shape[1] == 0 or y.shape[1] == 0:
+        raise InputError(
+            f"chamfer_distance: expected (B, N, 3) and (B, M, 3) with the same B and N, M > 0, "
+            f"got {tuple(x.shape)} and {tuple(y.shape)}"
+        )
+    with _no_autocast(x):
+        x, y = _full_precision(x, y)
+        d2 = squared_distances(x, y)
+    return d2.min(dim=2).values.mean(dim=1) + d2.min(dim=1).values.mean(dim=1)
+
+
+def kl_divergence(mu: Tensor, logvar: Tensor) -> Tensor:
+    """KL(N(mu, exp(logvar)) || N(0, I)), summed over channels, averaged over the batch.
+
+    Args:
+        mu: ``(B, N)`` posterior means.
+        logvar: ``(B, N)`` posterior log-variances (natural log).
+
+    Returns:
+        Scalar ``mean_b 0.5 * sum_k (mu^2 + exp(logvar) - 1 - logvar)``, in nats.
+    """
+    if mu.ndim != 2 or mu.shape != logvar.shape:
+        raise InputError(
+            f"kl_divergence: expected mu and logvar of the same shape (B, N), got "
+            f"{tuple(mu.shape)} and {tuple(logvar.shape)}"
+        )
+    with _no_autocast(mu):
+        mu, logvar = _full_precision(mu, logvar)
+        per_sample = 0.5 * (mu.square() + logvar.exp() - 1.0 - logvar).sum(dim=1)
+    return per_sample.mean()
+
+
+def _safe_norm(v: Tensor, dim: int = -1) -> Tensor:
+    # sqrt clamped away from 0 so that a zero vector has a zero (not NaN) gradient.
+    return (v * v).sum(dim).clamp_min(1e-24).sqrt()
+
+
+def pose_loss(
+    points: Tensor,
+    R_pred: Tensor,
+    t_pred: Tensor,
+    R_gt: Tensor,
+    t_gt: Tensor,
+    symmetric: Tensor,
+) -> Tensor:
+    """The CASS / DenseFusion pose loss (ADD, and ADD-S for symmetric rows), per instance.
+
+    For each instance with canonical points ``x_i`` (its ground-truth model cloud, metric):
+    non-symmetric rows give ``mean_i |(R x_i + t) - (R* x_i + t*)|``; symmetric rows relax
+    the correspondence to the nearest neighbour, ``mean_i min_j |(R x_i + t) - (R* x_j +
+    t*)|`` (DenseFusion's ADD-S), which is invariant to any rotation that maps the cloud
+    onto itself. Nearest neighbours are found with the matrix-product form and the distance
+    is then computed exactly from the chosen pair, so values and gradients are exact.
+
+    Args:
+        points: ``(B, M, 3)`` canonical object points, metres.
+        R_pred: ``(B, 3, 3)`` predicted rotations (object to camera).
+        t_pred: ``(B, 3)`` predicted translations, metres.
+        R_gt: ``(B, 3, 3)`` ground-truth rotations.
+        t_gt: ``(B, 3)`` ground-truth translations.
+        symmetric: ``(B,)`` bool, rows compared up to symmetry.
+
+    Returns:
+        ``(B,)`` mean point distance per instance, metres.
+    """
+    _check_cloud(points, "pose_loss points")
+    B = points.shape[0]
+    for name, t, tail in (
+        ("R_pred", R_pred, (3, 3)),
+        ("t_pred", t_pred, (3,)),
+        ("R_gt", R_gt, (3, 3)),
+        ("t_gt", t_gt, (3,)),
+    ):
+        if tuple(t.shape) != (B, *tail):
+            raise InputError(f"pose_loss {name}: expected shape {(B, *tail)}, got {tuple(t.shape)}")
+    if tuple(symmetric.shape) != (B,):
+        raise InputError(
+            f"pose_loss symmetric: expected shape ({B},), got {tuple(symmetric.shape)}"
+        )
+    with _no_autocast(points):
+        points, R_pred, t_pred, R_gt, t_gt = _full_precision(points, R_pred, t_pred, R_gt, t_gt)
+        pred = points @ R_pred.transpose(1, 2) + t_pred.unsqueeze(1)  # (B, M, 3)
+        gt = points @ R_gt.transpose(1, 2) + t_gt.unsqueeze(1)
+    add = _safe_norm(pred - gt).mean(dim=1)
+    sym = symmetric.to(torch.bool)
+    if not bool(sym.any()):
+        return add
+    with torch.no_grad(), _no_autocast(pred):
+        nn_idx = squared_distances(pred, gt).argmin(dim=2)  # (B, M)
+    nearest = torch.gather(gt, 1, nn_idx.unsqueeze(-1).expand(-1, -1, 3))
+    adds = _safe_norm(pred - nearest).mean(dim=1)
+    return torch.where(sym, adds, add)
+
+
+def quaternion_to_matrix(q: Tensor) -> Tensor:
+    """Quaternions ``(w, x, y, z)`` to rotation matrices; non-unit (non-zero) inputs are fine.
+
+    Uses ``2 / |q|^2`` in place of 2, so any non-zero ``q`` gives a proper rotation.
+
+    Args:
+        q: ``(..., 4)`` scalar-first quaternions.
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrices.
+    """
+    if q.shape[-1:] != (4,):
+        raise InputError(f"quaternion_to_matrix: expected shape (..., 4), got {tuple(q.shape)}")
+    w, x, y, z = q.unbind(-1)
+    s = 2.0 / (q * q).sum(-1)
+    m = [
+        1 - s * (y * y + z * z),
+        s * (x * y - z * w),
+        s * (x * z + y * w),
+        s * (x * y + z * w),
+        1 - s * (x * x + z * z),
+        s * (y * z - x * w),
+        s * (x * z - y * w),
+        s * (y * z + x * w),
+        1 - s * (x * x + y * y),
+    ]
+    return torch.stack(m, dim=-1).reshape(*q.shape[:-1], 3, 3)

@@ -1,0 +1,46 @@
+"""The learnable CASS system: encoders, the folding decoder, the pose head, the network.
+
+Public API::
+
+    ModelConfig, PRESETS                      configuration and presets (tiny, cpu, paper)
+    CassNet, count_parameters                 the assembled network
+    PointNetEncoder, FoldingDecoder, PhotometricCNN, PhotometricFeature,
+    RGBDEncoder, ShapeVAE, LatentHead, Latent, PoseHead, PoseOutput
+    check_batch, example_batch, KEYS_STAGE, KEYS_SHAPES, KEYS_PREDICT   the batch contract
+
+Losses are in :mod:`cass.losses`.
+"""
+
+from cass.models.batch import KEYS_PREDICT, KEYS_SHAPES, KEYS_STAGE, check_batch, example_batch
+from cass.models.cass_net import CassNet, count_parameters
+from cass.models.config import PRESETS, ModelConfig
+from cass.models.folding import FoldingDecoder, template_points
+from cass.models.photometric import PhotometricCNN, PhotometricFeature, gather_pixels
+from cass.models.pointnet import PointNetEncoder
+from cass.models.pose_head import PoseHead, PoseOutput
+from cass.models.rgbd_encoder import RGBDEncoder
+from cass.models.vae import Latent, LatentHead, ShapeVAE
+
+__all__ = [
+    "KEYS_PREDICT",
+    "KEYS_SHAPES",
+    "KEYS_STAGE",
+    "PRESETS",
+    "CassNet",
+    "FoldingDecoder",
+    "Latent",
+    "LatentHead",
+    "ModelConfig",
+    "PhotometricCNN",
+    "PhotometricFeature",
+    "PointNetEncoder",
+    "PoseHead",
+    "PoseOutput",
+    "RGBDEncoder",
+    "ShapeVAE",
+    "check_batch",
+    "count_parameters",
+    "example_batch",
+    "gather_pixels",
+    "template_points",
+]

@@ -1,0 +1,351 @@
+"""The assembled CASS network: shape VAE, RGB-D encoder, shared decoder, pose branch.
+
+Data flow (paper sections 3.1-3.3)::
+
+    shapes (B3,M,3) --PointNet(shared)--heads--> z_3d --+
+                                                       +--FoldingDecoder--> recon (.,M,3)
+    rgb, choose, points --RGBDEncoder-----------> z_vf --+
+    rgb, choose --PhotometricFeature--> F_pho                     (separate CNN)
+    points - centroid --PointNet(shared, or separate: no_dm)--> F_geo
+    [F_vf, F_pho, F_geo] --PoseHead--> quaternion, offset;  t = centroid + offset
+
+Training runs in three stages (paper 3.4): 1 trains the VAE, decoder and RGB-D encoder on
+L_CASS; 2 freezes them and trains F_pho's CNN and the pose head on L_pose; 3 fine-tunes
+everything on L_CASS + pose_weight * L_pose. :meth:`CassNet.set_stage` freezes and
+unfreezes; :meth:`CassNet.forward` returns the stage's losses; :meth:`CassNet.predict`
+is inference (the 3D encoder is not used).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from cass.errors import InputError
+from cass.losses import chamfer_distance, pose_loss, quaternion_to_matrix
+from cass.models.batch import KEYS_PREDICT, KEYS_SHAPES, KEYS_STAGE, check_batch
+from cass.models.config import ModelConfig
+from cass.models.folding import FoldingDecoder
+from cass.models.photometric import PhotometricFeature
+from cass.models.pointnet import PointNetEncoder
+from cass.models.pose_head import PoseHead
+from cass.models.rgbd_encoder import RGBDEncoder
+from cass.models.vae import Latent, ShapeVAE
+
+__all__ = ["CassNet", "count_parameters"]
+
+STAGES = (1, 2, 3)
+
+
+class _Pose(NamedTuple):
+    quaternion: Tensor  # (B, 4)
+    R: Tensor  # (B, 3, 3)
+    t: Tensor  # (B, 3)
+
+
+class CassNet(nn.Module):
+    """CASS: canonical shape space, view-factorising RGB-D embedding, pose and size.
+
+    Submodules (the units that :meth:`stage_modules` freezes and unfreezes):
+
+    - ``vae``: :class:`ShapeVAE`, the 3D encoder; ``vae.encoder`` is the PointNet shared
+      with F_geo (Siamese).
+    - ``decoder``: :class:`FoldingDecoder`, shared by both encoders.
+    - ``rgbd_encoder``: :class:`RGBDEncoder`, giving the CASS code F_vf.
+    - ``pho_feature``: :class:`PhotometricFeature`, F_pho (its own CNN).
+    - ``geo_encoder``: a separate :class:`PointNetEncoder` for F_geo, only with ``no_dm``
+      (otherwise ``None`` and F_geo uses ``vae.encoder``).
+    - ``pose_head``: :class:`PoseHead`.
+
+    Args:
+        cfg: the :class:`ModelConfig`.
+
+    Batches are dicts of tensors, see :mod:`cass.models.batch`.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        if not isinstance(cfg, ModelConfig):
+            raise InputError(f"CassNet: expected a ModelConfig, got {type(cfg).__name__}")
+        self.cfg = cfg
+        n = cfg.latent_dim
+        shared = PointNetEncoder(cfg.pointnet_dims, n, cfg.pool)
+        self.vae = ShapeVAE(shared, n, not cfg.no_vae, cfg.logvar_init)
+        self.decoder = FoldingDecoder(
+            n, cfg.n_points, cfg.decoder_hidden, cfg.template, cfg.template_axes
+        )
+        self.rgbd_encoder = RGBDEncoder(
+            n,
+            cfg.pho_channels,
+            cfg.cnn_dims,
+            cfg.pointnet_dims,
+            cfg.pool,
+            # no_bm: the RGB-D encoder regresses a 3D code, no sampling (and no idle head)
+            variational=not (cfg.no_vae or cfg.no_bm),
+            logvar_init=cfg.logvar_init,
+        )
+        self.pho_feature = PhotometricFeature(n, cfg.pose_pho_channels, cfg.cnn_dims)
+        self.geo_encoder = PointNetEncoder(cfg.pointnet_dims, n, cfg.pool) if cfg.no_dm else None
+        self.pose_head = PoseHead(cfg.feature_dims, cfg.pose_hidden, cfg.num_classes)
+        self._stage: int | None = None
+
+    # ------------------------------------------------------------------ stages
+
+    @property
+    def stage(self) -> int | None:
+        """The stage set by :meth:`set_stage`, or ``None`` (nothing frozen)."""
+        return self._stage
+
+    @property
+    def geometry_encoder(self) -> PointNetEncoder:
+        """The PointNet giving F_geo: ``vae.encoder`` (shared), or ``geo_encoder`` (no_dm)."""
+        return self.geo_encoder if self.geo_encoder is not None else self.vae.encoder
+
+    def stage_modules(self, stage: int) -> list[nn.Module]:
+        """The submodules trained in a stage.
+
+        Args:
+            stage: 1 (``vae``, ``decoder``, ``rgbd_encoder``), 2 (``pho_feature``,
+                ``pose_head``, and ``geo_encoder`` with ``no_dm``; the shared PointNet stays
+                frozen with the VAE) or 3 (all).
+
+        Returns:
+            The modules, each a direct child of this network.
+        """
+        _check_stage(stage)
+        one = [self.vae, self.decoder, self.rgbd_encoder]
+        two: list[nn.Module] = [self.pho_feature, self.pose_head]
+        if self.geo_encoder is not None:
+            two.append(self.geo_encoder)
+        return {1: one, 2: two, 3: one + two}[stage]
+
+    def set_stage(self, stage: int) -> None:
+        """Switch to training ``stage``: its modules train, everything else is frozen.
+
+        The parameters of :meth:`stage_modules` get ``requires_grad = True`` and the modules
+        training mode; all other parameters get ``requires_grad = False`` (an optimiser
+        built from ``[p for p in model.parameters() if p.requires_grad]`` sees only the
+        stage's) and their modules eval mode, so that frozen BatchNorm running statistics
+        do not drift and the frozen VAE heads return their mean rather than a sample.
+        This holds across later ``model.train()`` calls (:meth:`train` keeps frozen
+        modules in eval mode); ``model.eval()`` puts everything in eval mode, and a later
+        ``set_stage`` or ``train()`` returns to training (e.g. after validation).
+
+        Args:
+            stage: 1, 2 or 3.
+        """
+        _check_stage(stage)
+        self._stage = stage
+        trainable = {id(p) for m in self.stage_modules(stage) for p in m.parameters()}
+        for p in self.parameters():
+            p.requires_grad_(id(p) in trainable)
+        self.train()
+
+    def train(self, mode: bool = True) -> CassNet:
+        """``nn.Module.train``, but modules frozen by :meth:`set_stage` stay in eval mode."""
+        super().train(mode)
+        if mode and self._stage is not None:
+            keep = {id(m) for m in self.stage_modules(self._stage)}
+            for child in self.children():
+                if id(child) not in keep:
+                    child.eval()
+        return self
+
+    # ------------------------------------------------------------------ forward
+
+    def forward(self, batch: dict[str, Tensor], stage: int) -> dict[str, Tensor]:
+        """Training forward: the losses of a stage.
+
+        Stage 1: ``loss = cass``, L_CASS = ``cd_3d + cd_rgbd + kl_weight * kl`` (with
+        ``no_bm``: ``cd_3d + kl_weight * kl + code_weight * code_l2``). Stage 2:
+        ``loss = pose``. Stage 3: ``loss = cass + pose_weight * pose``.
+
+        ``cd_3d``: Chamfer (m^2) between ``shapes`` and their reconstruction (0 without
+        shapes); ``cd_rgbd``: between the reconstruction from the RGB-D code and
+        ``model_points`` (0 without the RGB-D half; a diagnostic only with ``no_bm``);
+        ``kl``: KL of the mixed batch's posteriors, summed over channels, mean over the
+        B3 + B rows (only the shapes' with ``no_bm``; 0 with ``no_vae``); ``code_l2``:
+        with ``no_bm``, squared L2 distance summed over channels between the RGB-D code
+        and the detached 3D code of ``model_points``; ``pose``: mean ADD / ADD-S (m) with
+        ``model_points``; ``rot_err`` (rad; for symmetric rows the angle between the y
+        axes) and ``trans_err`` (m) diagnostics.
+
+        Args:
+            batch: see :mod:`cass.models.batch`. Stage 1 needs the RGB-D half ``rgb,
+                choose, points, model_points`` or the shape half ``shapes`` or both; stages
+                2 and 3 need ``rgb, choose, points, class_id, model_points, R, t,
+                symmetric``, and stage 3 uses ``shapes`` if present.
+            stage: 1, 2 or 3; must match :meth:`set_stage` if that was called.
+
+        Returns:
+            ``"loss"``: the scalar to back-propagate; every other entry is a detached
+            scalar for logging.
+
+        Raises:
+            InputError: on a bad stage, a stage other than the one set, or a bad batch.
+        """
+        _check_stage(stage)
+        if self._stage is not None and stage != self._stage:
+            raise InputError(
+                f"forward(stage={stage}) but set_stage({self._stage}) is in effect; call "
+                f"set_stage({stage}) first"
+            )
+        has_shapes = "shapes" in batch
+        has_rgbd = any(k in batch for k in KEYS_PREDICT)
+        if stage == 1 and not (has_rgbd or has_shapes):
+            raise InputError(
+                "batch for stage 1: expected the RGB-D half "
+                f"({', '.join(KEYS_STAGE[1])}) or the shape half ('shapes'), got keys "
+                f"{sorted(batch) if isinstance(batch, dict) else type(batch).__name__}"
+            )
+        if stage > 1 or has_rgbd:
+            check_batch(batch, KEYS_STAGE[stage])
+        if has_shapes:
+            check_batch(batch, KEYS_SHAPES)
+        cfg = self.cfg
+        need_cass = stage in (1, 3)
+        need_pose = stage in (2, 3)
+        rgbd = None
+        if has_rgbd and (need_cass or not cfg.no_cass):
+            rgbd = self.rgbd_encoder(batch["rgb"], batch["choose"], batch["points"])
+        ref = batch["points"] if has_rgbd else batch["shapes"]
+        out: dict[str, Tensor] = {}
+        loss = ref.new_zeros(())
+        if need_cass:
+            terms = self._cass_terms(batch, rgbd, ref)
+            cass = terms.pop("cass")
+            loss = loss + cass
+            out["cass"] = cass.detach()
+            out.update({k: v.detach() for k, v in terms.items()})
+        if need_pose:
+            pose = self._pose(batch, rgbd)
+            lp = pose_loss(
+                batch["model_points"], pose.R, pose.t, batch["R"], batch["t"], batch["symmetric"]
+            ).mean()
+            loss = loss + (cfg.pose_weight if stage == 3 else 1.0) * lp
+            out["pose"] = lp.detach()
+            out.update(_pose_errors(pose, batch))
+        out["loss"] = loss
+        return out
+
+    def _cass_terms(
+        self, batch: dict[str, Tensor], rgbd: Latent | None, ref: Tensor
+    ) -> dict[str, Tensor]:
+        cfg = self.cfg
+        zero = ref.new_zeros(())
+        shapes = batch.get("shapes")
+        n3 = 0 if shapes is None else shapes.shape[0]
+        shape_lat = self.vae(shapes) if n3 else None
+        model_points = batch.get("model_points")
+        if not cfg.no_bm:
+            lats = [lat for lat in (shape_lat, rgbd) if lat is not None]
+            recon = self.decoder(torch.cat([lat.code for lat in lats]))
+            cd_3d = chamfer_distance(recon[:n3], shapes).mean() if n3 else zero
+            cd_rgbd = chamfer_distance(recon[n3:], model_points).mean() if rgbd else zero
+            kl = _mixed_kl(lats)
+            cass = cd_3d + cd_rgbd + cfg.kl_weight * kl
+            return {"cass": cass, "cd_3d": cd_3d, "cd_rgbd": cd_rgbd, "kl": kl}
+        # no_bm: correspondence-based projection of the RGB-D code onto the 3D code
+        cd_rgbd, code_l2 = zero, zero
+        if rgbd is not None:
+            with torch.no_grad():
+                target = self.vae(model_points).mu
+                cd_rgbd = chamfer_distance(self.decoder(rgbd.mu), model_points).mean()
+            code_l2 = (rgbd.mu - target).square().sum(dim=1).mean()
+        cd_3d, kl = zero, zero
+        if shape_lat is not None:
+            cd_3d = chamfer_distance(self.decoder(shape_lat.code), shapes).mean()
+            kl = shape_lat.kl()
+        cass = cd_3d + cfg.kl_weight * kl + cfg.code_weight * code_l2
+        return {"cass": cass, "cd_3d": cd_3d, "cd_rgbd": cd_rgbd, "kl": kl, "code_l2": code_l2}
+
+    def _pose(self, batch: dict[str, Tensor], rgbd: Latent | None) -> _Pose:
+        points = batch["points"]
+        centroid = points.mean(dim=1)
+        feats = [] if self.cfg.no_cass else [rgbd.mu]
+        feats.append(self.pho_feature(batch["rgb"], batch["choose"]))
+        feats.append(self.geometry_encoder(points - centroid.unsqueeze(1)))
+        head = self.pose_head(torch.cat(feats, dim=1), batch["class_id"])
+        return _Pose(head.quaternion, quaternion_to_matrix(head.quaternion), centroid + head.offset)
+
+    # ------------------------------------------------------------------ inference
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Inference from RGB-D alone (the 3D encoder is not used). Call ``eval()`` first.
+
+        Args:
+            batch: ``rgb (B,3,H,W)``, ``choose (B,P)``, ``points (B,P,3)`` (camera frame,
+                metres) and ``class_id (B,)``; other keys are ignored.
+
+        Returns:
+            ``"R"`` ``(B, 3, 3)`` object-to-camera rotation; ``"t"`` ``(B, 3)`` translation,
+            metres, camera frame; ``"quaternion"`` ``(B, 4)`` unit ``(w, x, y, z)``;
+            ``"recon"`` ``(B, M, 3)`` canonical metric cloud decoded from the RGB-D code;
+            ``"size"`` ``(B, 3)`` its axis-aligned extent ``max - min`` per axis (the
+            release reports ``2 * max|x|``, which equals it only for a cloud centred on
+            its box); ``"code"`` ``(B, N)`` the CASS code (posterior mean).
+        """
+        check_batch(batch, KEYS_PREDICT)
+        rgbd = self.rgbd_encoder(batch["rgb"], batch["choose"], batch["points"])
+        recon = self.decoder(rgbd.mu)
+        pose = self._pose(batch, rgbd)
+        return {
+            "R": pose.R,
+            "t": pose.t,
+            "quaternion": pose.quaternion,
+            "recon": recon,
+            "size": recon.amax(dim=1) - recon.amin(dim=1),
+            "code": rgbd.mu,
+        }
+
+
+def _check_stage(stage: int) -> None:
+    if stage not in STAGES or isinstance(stage, bool):
+        raise InputError(f"stage: expected 1, 2 or 3, got {stage!r}")
+
+
+def _mixed_kl(lats: list[Latent]) -> Tensor:
+    """KL over the concatenated rows of several encoders' posteriors (0 if deterministic)."""
+    var = [lat for lat in lats if lat.logvar is not None]
+    if not var:
+        return lats[0].mu.new_zeros(())
+    mixed = Latent(
+        torch.cat([lat.code for lat in var]),
+        torch.cat([lat.mu for lat in var]),
+        torch.cat([lat.logvar for lat in var]),
+    )
+    return mixed.kl()
+
+
+@torch.no_grad()
+def _pose_errors(pose: _Pose, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+    R, R_gt, sym = pose.R, batch["R"], batch["symmetric"]
+    cos_full = ((R * R_gt).sum(dim=(1, 2)) - 1.0) / 2.0
+    cos_y = (R[:, :, 1] * R_gt[:, :, 1]).sum(dim=1)
+    cos = torch.where(sym, cos_y, cos_full).clamp(-1.0, 1.0)
+    return {
+        "rot_err": torch.arccos(cos).mean(),
+        "trans_err": (pose.t - batch["t"]).norm(dim=1).mean(),
+    }
+
+
+def count_parameters(model: nn.Module) -> dict[str, int]:
+    """Parameter counts per direct submodule and in total (shared tensors counted once).
+
+    Args:
+        model: any module, typically a :class:`CassNet`.
+
+    Returns:
+        ``{child_name: count, ..., "total": count}``; children without parameters are left
+        out.
+    """
+    counts: dict[str, int] = {}
+    for name, child in model.named_children():
+        c = sum(p.numel() for p in child.parameters())
+        if c:
+            counts[name] = c
+    counts["total"] = sum(p.numel() for p in model.parameters())
+    return counts

@@ -1,0 +1,256 @@
+"""The CASS network's configuration: one typed dataclass, three presets, plain-dict round trip.
+
+Every size of every module lives here, so a YAML file, a command-line override or a
+checkpoint fully describes the network. Presets:
+
+- ``tiny``: a few thousand parameters, a step in milliseconds; for tests.
+- ``cpu``: a model worth training for about two hours on a 2-core CPU at batch 8
+  (latent 256, the release's widths halved).
+- ``paper``: the paper's and release's settings (latent N = 1024, M = P = 500 points).
+
+Example:
+    >>> cfg = ModelConfig.preset("cpu", no_vae=True)
+    >>> ModelConfig.from_dict(cfg.to_dict()) == cfg
+    True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from cass.errors import InputError
+
+__all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS"]
+
+TEMPLATES = ("ellipsoid", "sphere")
+POOLS = ("mean", "max")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes, loss weights and ablation switches of :class:`cass.models.CassNet`.
+
+    Attributes:
+        latent_dim: N, the CASS code length and the width of F_vf, F_pho and F_geo
+            (paper 1024).
+        n_points: M, points of a canonical cloud: the decoder's output and the expected
+            size of ``shapes`` / ``model_points`` (paper 500).
+        n_obs_points: P, observed points sampled from the object's mask (paper 500).
+        pho_channels: per-pixel colour feature channels of the RGB-D encoder's CNN
+            (release 32).
+        pose_pho_channels: per-pixel channels of the pose branch's separate CNN before it
+            is averaged over the object's pixels and projected to N.
+        cnn_dims: widths of the photometric encoder-decoder at full resolution, 1/2, 1/4,
+            ... ; ``len(cnn_dims) - 1`` stride-2 stages, so crops are padded to a multiple
+            of ``2 ** (len(cnn_dims) - 1)``.
+        pointnet_dims: per-point widths ``(l1, l2, f1, f2, ...)``. The 3D PointNet runs
+            ``3 -> l1 -> l2 -> f1 -> f2 -> ... -> latent_dim``; the RGB-D encoder runs
+            geometry ``3 -> l1 -> l2`` and colour ``pho_channels -> l1 -> l2`` per point,
+            concatenates them (``2 * l2`` channels in the ``f1`` slot, DenseFusion's
+            256 = 2 * 128) and runs ``2 * l2 -> f2 -> ... -> latent_dim``. At least three.
+        pool: how per-point features become a global one, ``"mean"`` (DenseFusion and the
+            CASS release average-pool) or ``"max"`` (PointNet).
+        decoder_hidden: hidden width of each FoldingNet fold (paper 512).
+        template: the decoder's fixed point set, ``"ellipsoid"`` (the paper) or ``"sphere"``.
+        template_axes: the ellipsoid's semi-axes (x, y, z); a unit-scale input, not metres.
+        pose_hidden: hidden widths of the rotation and of the translation branch of the
+            pose head (release 640, 256, 128).
+        num_classes: number of object classes; class ids are ``1..num_classes``.
+        kl_weight: beta, the weight of the KL term in L_CASS. Chamfer is in square metres
+            and the KL in nats summed over channels, so beta is small. A short experiment
+            (``cpu`` widths, the VAE alone, 1200 Adam steps at batch 8 on 144 procedural
+            shapes, validation Chamfer): beta 1e-6 gave 2.0e-4 m^2 (KL ~220 nats), 1e-5
+            gave 3.7e-4 (KL ~24); a plain auto-encoder 1.7e-4.
+        logvar_init: initial bias of the log-variance heads: -4 (sigma ~0.14) rather than
+            0, whose unit-variance samples drown the code early on (same experiment at
+            beta 1e-6: 3.4e-4 m^2 with 0 instead of 2.0e-4).
+        pose_weight: weight of L_pose in the stage-3 sum L_CASS + pose_weight * L_pose.
+        code_weight: weight of the L2 code loss that replaces batch mixing with ``no_bm``.
+        no_cass: Table 3 "w/o CASS": the pose head sees [F_pho, F_geo] only (2N).
+        no_dm: "w/o DM": F_geo from a separate PointNet, not the VAE's shared encoder.
+        no_vae: "w/o VAE": plain auto-encoders, no sampling, no KL.
+        no_bm: "w/o BM": no batch mixing; the RGB-D encoder regresses the (detached) 3D
+            encoder's code of ``model_points`` with an L2 loss, the VAE sees shapes only.
+    """
+
+    latent_dim: int = 1024
+    n_points: int = 500
+    n_obs_points: int = 500
+    pho_channels: int = 32
+    pose_pho_channels: int = 128
+    cnn_dims: tuple[int, ...] = (32, 64, 128, 256)
+    pointnet_dims: tuple[int, ...] = (64, 128, 256, 512)
+    pool: str = "mean"
+    decoder_hidden: int = 512
+    template: str = "ellipsoid"
+    template_axes: tuple[float, float, float] = (1.0, 0.75, 0.5)
+    pose_hidden: tuple[int, ...] = (640, 256, 128)
+    num_classes: int = 6
+    kl_weight: float = 1e-6
+    logvar_init: float = -4.0
+    pose_weight: float = 1.0
+    code_weight: float = 1.0
+    no_cass: bool = False
+    no_dm: bool = False
+    no_vae: bool = False
+    no_bm: bool = False
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _check_field(f.name, f.type, getattr(self, f.name))
+        if len(self.pointnet_dims) < 3:
+            raise InputError(
+                f"model config key 'pointnet_dims': expected at least 3 widths "
+                f"(l1, l2, f1, ...), got {list(self.pointnet_dims)}"
+            )
+        if len(self.cnn_dims) < 2:
+            raise InputError(
+                f"model config key 'cnn_dims': expected at least 2 widths, got "
+                f"{list(self.cnn_dims)}"
+            )
+        if len(self.template_axes) != 3 or min(self.template_axes) <= 0:
+            raise InputError(
+                f"model config key 'template_axes': expected 3 positive semi-axes, got "
+                f"{list(self.template_axes)}"
+            )
+        if self.template not in TEMPLATES:
+            raise InputError(
+                f"model config key 'template': expected one of {list(TEMPLATES)}, got "
+                f"{self.template!r}"
+            )
+        if self.pool not in POOLS:
+            raise InputError(
+                f"model config key 'pool': expected one of {list(POOLS)}, got {self.pool!r}"
+            )
+        for name in ("kl_weight", "pose_weight", "code_weight"):
+            if getattr(self, name) < 0:
+                raise InputError(f"model config key {name!r}: expected >= 0")
+
+    @property
+    def feature_dims(self) -> int:
+        """Width of the pose head's input: 3N, or 2N with ``no_cass``."""
+        return (2 if self.no_cass else 3) * self.latent_dim
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain types only (ints, floats, bools, strings, lists), safe for ``yaml.safe_dump``."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
+        """Build from a plain dict (a YAML section, a checkpoint); missing keys keep defaults.
+
+        Raises:
+            InputError: on an unknown key (named) or a value of the wrong type or range.
+        """
+        if not isinstance(d, dict):
+            raise InputError(f"model config: expected a mapping, got {type(d).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        for k in d:
+            if k not in names:
+                raise InputError(f"unknown model config key {k!r}; expected one of {sorted(names)}")
+        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**kwargs)
+
+    def replace(self, **overrides: Any) -> ModelConfig:
+        """A copy with some values changed (validated like :meth:`from_dict`)."""
+        return ModelConfig.from_dict({**self.to_dict(), **overrides})
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> ModelConfig:
+        """One of ``"tiny"``, ``"cpu"``, ``"paper"``, with optional overrides."""
+        try:
+            base = PRESETS[name]
+        except KeyError:
+            raise InputError(
+                f"unknown model preset {name!r}; expected one of {sorted(PRESETS)}"
+            ) from None
+        return cls.from_dict({**base, **overrides})
+
+    @classmethod
+    def tiny(cls, **overrides: Any) -> ModelConfig:
+        """The ``tiny`` preset (tests)."""
+        return cls.preset("tiny", **overrides)
+
+    @classmethod
+    def cpu(cls, **overrides: Any) -> ModelConfig:
+        """The ``cpu`` preset (about two hours of training on a 2-core CPU)."""
+        return cls.preset("cpu", **overrides)
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> ModelConfig:
+        """The ``paper`` preset (N = 1024, release widths; a GPU)."""
+        return cls.preset("paper", **overrides)
+
+
+def _check_field(name: str, annotation: Any, value: Any) -> None:
+    ann = str(annotation)
+    bad = None
+    if ann == "int":
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            bad = "a positive integer"
+    elif ann == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            bad = "a number"
+    elif ann == "bool":
+        if not isinstance(value, bool):
+            bad = "true or false"
+    elif ann == "str":
+        if not isinstance(value, str):
+            bad = "a string"
+    elif ann.startswith("tuple[int"):
+        if (
+            not isinstance(value, tuple)
+            or not value
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value)
+        ):
+            bad = "a non-empty list of positive integers"
+    elif ann.startswith("tuple[float"):
+        if not isinstance(value, tuple) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        ):
+            bad = "a list of numbers"
+    if bad is not None:
+        raise InputError(f"model config key {name!r}: expected {bad}, got {value!r}")
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "tiny": {
+        "latent_dim": 32,
+        "n_points": 64,
+        "n_obs_points": 64,
+        "pho_channels": 8,
+        "pose_pho_channels": 8,
+        "cnn_dims": [4, 8, 8, 16],
+        "pointnet_dims": [16, 16, 32, 32],
+        "decoder_hidden": 32,
+        "pose_hidden": [32, 16],
+    },
+    "cpu": {
+        "latent_dim": 256,
+        "n_points": 500,
+        "n_obs_points": 500,
+        "pho_channels": 32,
+        "pose_pho_channels": 64,
+        "cnn_dims": [16, 32, 64, 128],
+        "pointnet_dims": [32, 64, 128, 256],
+        "decoder_hidden": 256,
+        "pose_hidden": [320, 128, 64],
+    },
+    "paper": {
+        "latent_dim": 1024,
+        "n_points": 500,
+        "n_obs_points": 500,
+        "pho_channels": 32,
+        "pose_pho_channels": 128,
+        "cnn_dims": [32, 64, 128, 256],
+        "pointnet_dims": [64, 128, 256, 512],
+        "decoder_hidden": 512,
+        "pose_hidden": [640, 256, 128],
+    },
+}

@@ -1,0 +1,153 @@
+"""Per-pixel colour features: a small U-Net-like encoder-decoder in plain ``torch.nn``.
+
+Used twice in CASS, with separate weights: inside the RGB-D encoder (DenseFusion's
+per-pixel colour embedding, gathered at the observed points' pixels) and as the pose
+branch's photometric feature F_pho (:class:`PhotometricFeature`: averaged over the
+object's pixels and projected to N). ``torchvision`` cannot be used beside our torch
+build, so there is no pretrained ResNet; this network trains from scratch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from cass.errors import InputError
+
+__all__ = ["PhotometricCNN", "PhotometricFeature", "gather_pixels"]
+
+
+def _conv_bn_relu(c_in: int, c_out: int, stride: int = 1, kernel: int = 3) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, kernel, stride=stride, padding=kernel // 2, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+def gather_pixels(features: Tensor, choose: Tensor) -> Tensor:
+    """Per-pixel features at flat pixel indices.
+
+    Args:
+        features: ``(B, C, H, W)`` feature maps.
+        choose: ``(B, P)`` long indices into the ``H * W`` pixels (row-major,
+            ``row * W + col``), one per observed point.
+
+    Returns:
+        ``(B, C, P)`` the features of the chosen pixels.
+
+    Raises:
+        InputError: on a shape mismatch or an index outside ``[0, H * W)``.
+    """
+    B, C, H, W = features.shape
+    if choose.ndim != 2 or choose.shape[0] != B or choose.dtype != torch.long:
+        raise InputError(
+            f"choose: expected a long tensor of shape ({B}, P), got {choose.dtype} "
+            f"{tuple(choose.shape)}"
+        )
+    if choose.numel() and (int(choose.min()) < 0 or int(choose.max()) >= H * W):
+        raise InputError(
+            f"choose: pixel indices must lie in [0, {H * W}) for {H}x{W} crops, got "
+            f"[{int(choose.min())}, {int(choose.max())}]"
+        )
+    flat = features.reshape(B, C, H * W)
+    return torch.gather(flat, 2, choose.unsqueeze(1).expand(B, C, choose.shape[1]))
+
+
+class PhotometricCNN(nn.Module):
+    """Encoder-decoder giving per-pixel features at the input resolution.
+
+    Encoder: a full-resolution ``3x3 conv`` then, for each further width, a stride-2
+    ``3x3 conv`` and a ``3x3 conv``. Decoder: bilinear upsampling to the next finer level,
+    concatenation with that level's encoder features (skip connection) and a ``1x1 conv``
+    (FPN-like; ``3x3`` convolutions here made the whole CNN twice as slow on CPU);
+    finally a ``1x1 conv`` to ``out_channels``. Every convolution is followed by
+    BatchNorm + ReLU (so the output is non-negative). Upsampling targets the skip's exact
+    size, so any ``H, W`` works (no divisibility requirement, no padding).
+
+    Args:
+        out_channels: C, channels of the per-pixel features.
+        widths: channels at full resolution, 1/2, 1/4, ... (at least two).
+        in_channels: input channels (3 for RGB).
+
+    Shapes:
+        ``forward(rgb)``: ``(B, 3, H, W)`` -> ``(B, C, H, W)``.
+    """
+
+    def __init__(self, out_channels: int, widths: Sequence[int], in_channels: int = 3) -> None:
+        super().__init__()
+        widths = [int(w) for w in widths]
+        if len(widths) < 2:
+            raise InputError(f"PhotometricCNN widths: expected at least 2, got {widths}")
+        self.in_channels = in_channels
+        self.stem = _conv_bn_relu(in_channels, widths[0])
+        self.down = nn.ModuleList(
+            nn.Sequential(_conv_bn_relu(a, b, stride=2), _conv_bn_relu(b, b))
+            for a, b in zip(widths[:-1], widths[1:], strict=True)
+        )
+        self.up = nn.ModuleList(
+            _conv_bn_relu(widths[i + 1] + widths[i], widths[i], kernel=1)
+            for i in reversed(range(len(widths) - 1))
+        )
+        self.head = _conv_bn_relu(widths[0], out_channels, kernel=1)
+
+    def forward(self, rgb: Tensor) -> Tensor:
+        """Per-pixel features.
+
+        Args:
+            rgb: ``(B, 3, H, W)`` normalised colour crops.
+
+        Returns:
+            ``(B, C, H, W)`` features.
+        """
+        if rgb.ndim != 4 or rgb.shape[1] != self.in_channels:
+            raise InputError(
+                f"PhotometricCNN: expected rgb of shape (B, {self.in_channels}, H, W), got "
+                f"{tuple(rgb.shape)}"
+            )
+        skips = [self.stem(rgb)]
+        for block in self.down:
+            skips.append(block(skips[-1]))
+        y = skips.pop()
+        for block in self.up:
+            skip = skips.pop()
+            y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            y = block(torch.cat([y, skip], dim=1))
+        return self.head(y)
+
+
+class PhotometricFeature(nn.Module):
+    """F_pho: a separate :class:`PhotometricCNN`, averaged over the object's pixels, to N.
+
+    The average runs over the ``P`` chosen pixels (``choose``; a pixel chosen twice counts
+    twice), then a linear layer projects the ``C`` channels to N.
+
+    Args:
+        latent_dim: N.
+        channels: C, per-pixel channels of the CNN.
+        widths: the CNN's widths (see :class:`PhotometricCNN`).
+
+    Shapes:
+        ``forward(rgb, choose)``: ``(B, 3, H, W)``, ``(B, P)`` -> ``(B, N)``.
+    """
+
+    def __init__(self, latent_dim: int, channels: int, widths: Sequence[int]) -> None:
+        super().__init__()
+        self.cnn = PhotometricCNN(channels, widths)
+        self.proj = nn.Linear(channels, latent_dim)
+
+    def forward(self, rgb: Tensor, choose: Tensor) -> Tensor:
+        """Photometric pose feature.
+
+        Args:
+            rgb: ``(B, 3, H, W)`` normalised colour crops.
+            choose: ``(B, P)`` long flat pixel indices of the object's points.
+
+        Returns:
+            ``(B, N)`` F_pho.
+        """
+        pooled = gather_pixels(self.cnn(rgb), choose).mean(dim=2)
+        return self.proj(pooled)

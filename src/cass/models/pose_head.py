@@ -1,0 +1,98 @@
+"""The pose head: [F_vf, F_pho, F_geo] -> per-class quaternion and translation offset.
+
+Two branches of 1D convolutions with kernel 1 (on a length-1 sequence, i.e. per-instance
+fully connected layers) with ReLU, one for the rotation and one for the translation, as in
+DenseFusion's and the CASS release's pose heads. Each branch outputs one prediction per
+class (``num_classes * 4`` and ``num_classes * 3`` channels) and the row's class selects
+its own. The branches have no BatchNorm: the release's (DenseFusion's) head has none, and
+a per-instance BatchNorm would fail to train on a batch of one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from cass.errors import InputError
+
+__all__ = ["PoseHead", "PoseOutput"]
+
+
+class PoseOutput(NamedTuple):
+    """The pose head's output.
+
+    Attributes:
+        quaternion: ``(B, 4)`` unit quaternions ``(w, x, y, z)`` (sign not normalised).
+        offset: ``(B, 3)`` translation relative to the observed patch's centroid, metres.
+    """
+
+    quaternion: Tensor
+    offset: Tensor
+
+
+def _branch(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    c = in_dim
+    for h in hidden:
+        layers += [nn.Conv1d(c, h, 1), nn.ReLU(inplace=True)]
+        c = h
+    layers.append(nn.Conv1d(c, out_dim, 1))
+    return nn.Sequential(*layers)
+
+
+class PoseHead(nn.Module):
+    """Per-class rotation and translation regression from a concatenated feature.
+
+    Args:
+        in_dim: F, the feature width (3N, or 2N for the ``no_cass`` ablation).
+        hidden: hidden widths of each branch (release 640, 256, 128).
+        num_classes: K; class ids are ``1..K``.
+
+    Shapes:
+        ``forward(features, class_id)``: ``(B, F)``, ``(B,)`` long -> :class:`PoseOutput`
+        with ``(B, 4)`` and ``(B, 3)``.
+    """
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], num_classes: int) -> None:
+        super().__init__()
+        self.in_dim = int(in_dim)
+        self.num_classes = int(num_classes)
+        self.rotation = _branch(in_dim, hidden, 4 * num_classes)
+        self.translation = _branch(in_dim, hidden, 3 * num_classes)
+
+    def forward(self, features: Tensor, class_id: Tensor) -> PoseOutput:
+        """Predict each row's pose for its class.
+
+        Args:
+            features: ``(B, F)`` concatenated [F_vf, F_pho, F_geo].
+            class_id: ``(B,)`` long class ids in ``1..num_classes``.
+
+        Returns:
+            :class:`PoseOutput`: unit quaternion ``(B, 4)`` and offset ``(B, 3)``.
+        """
+        B = features.shape[0]
+        if features.ndim != 2 or features.shape[1] != self.in_dim:
+            raise InputError(
+                f"PoseHead: expected features of shape (B, {self.in_dim}), got "
+                f"{tuple(features.shape)}"
+            )
+        if tuple(class_id.shape) != (B,) or class_id.dtype != torch.long:
+            raise InputError(
+                f"class_id: expected a long tensor of shape ({B},), got {class_id.dtype} "
+                f"{tuple(class_id.shape)}"
+            )
+        if B and (int(class_id.min()) < 1 or int(class_id.max()) > self.num_classes):
+            raise InputError(
+                f"class_id: expected ids in 1..{self.num_classes}, got "
+                f"{sorted(set(class_id.tolist()))}"
+            )
+        x = features.unsqueeze(2)  # (B, F, 1)
+        rows = torch.arange(B, device=features.device)
+        k = class_id - 1
+        q = self.rotation(x).view(B, self.num_classes, 4)[rows, k]
+        offset = self.translation(x).view(B, self.num_classes, 3)[rows, k]
+        q = q / q.norm(dim=1, keepdim=True).clamp_min(1e-8)
+        return PoseOutput(q, offset)

@@ -1,0 +1,103 @@
+"""Checkpoints: written atomically, holding everything an exact resume needs.
+
+A checkpoint is a ``torch.save`` dict with the model and optimiser state, the scheduler,
+the stage and iteration, every random generator's state, the data loader's position, the
+resolved config, the git commit and the category list.
+"""
+
+from __future__ import annotations
+
+import random
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cass.atomic import atomic_write
+from cass.errors import InputError
+
+__all__ = [
+    "save_checkpoint",
+    "load_checkpoint",
+    "rng_state",
+    "set_rng_state",
+    "git_commit",
+    "check_compatible",
+]
+
+FORMAT = "cass-checkpoint-v1"
+
+
+def git_commit() -> str:
+    """The commit of the cass source tree, or "unknown" outside a git checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 else "unknown"
+
+
+def rng_state() -> dict:
+    """States of Python's, numpy's and torch's global generators (CUDA too when present)."""
+    state = {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> None:
+    """Write ``payload`` (plus the format tag) to ``path`` atomically."""
+    data = {"format": FORMAT, **payload}
+    atomic_write(path, lambda f: torch.save(data, f))
+
+
+def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
+    """Read a checkpoint; a missing, truncated or foreign file raises InputError."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"checkpoint {p}: file not found")
+    try:
+        data = torch.load(p, map_location=map_location, weights_only=False)
+    except Exception as exc:  # torch raises many types for a damaged file
+        raise InputError(f"checkpoint {p}: not a readable checkpoint ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise InputError(f"checkpoint {p}: not a cass checkpoint (format {FORMAT} expected)")
+    return data
+
+
+def check_compatible(ckpt: dict, model_config: dict, categories: list[str], path) -> None:
+    """Refuse a checkpoint made for another model configuration or category list."""
+    theirs = ckpt.get("model_config", {})
+    diff = sorted(
+        k for k in set(theirs) | set(model_config) if theirs.get(k) != model_config.get(k)
+    )
+    if diff:
+        details = ", ".join(
+            f"{k}: {theirs.get(k)!r} in the checkpoint, {model_config.get(k)!r} asked"
+            for k in diff[:4]
+        )
+        raise InputError(f"checkpoint {path} was made for another model config ({details})")
+    if list(ckpt.get("categories", [])) != list(categories):
+        raise InputError(
+            f"checkpoint {path} was made for categories {ckpt.get('categories')}, "
+            f"this run uses {list(categories)}"
+        )

@@ -1,0 +1,205 @@
+"""Typed training configuration: YAML presets, command-line overrides, plain-dict round trip.
+
+A config is a tree of dataclasses. ``load_config(path, overrides)`` reads a YAML preset
+(``configs/tiny.yaml``, ``cpu.yaml``, ``paper.yaml``) and applies ``section.key=value``
+overrides, so every value can be changed from the command line; unknown keys are errors
+that name the key. The resolved config is saved in every checkpoint and run folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from cass.errors import InputError
+
+__all__ = [
+    "DataConfig",
+    "OptimConfig",
+    "ScheduleConfig",
+    "TrainConfig",
+    "load_config",
+    "apply_overrides",
+    "config_to_dict",
+    "config_from_dict",
+]
+
+
+@dataclass
+class DataConfig:
+    """Where the data comes from and how batches are made."""
+
+    root: str = ""  # dataset root (set by --data)
+    train_split: str = "train"
+    val_split: str = "val"
+    categories: str = "all"
+    crop_size: int = 128
+    shapes_per_category: int = 200  # canonical training shapes (train-split seeds)
+    rgbd_per_batch: int = 4  # the rest of the batch are canonical 3D shapes
+    augment: bool = True
+    num_workers: int = 0
+    val_instances: int = 200  # instances scored at each validation (0: all)
+
+
+@dataclass
+class OptimConfig:
+    """Adam with a step decay, as in the paper."""
+
+    lr: float = 1e-4
+    beta1: float = 0.9
+    beta2: float = 0.999
+    weight_decay: float = 1e-6
+    decay_every: int = 40000  # iterations; the learning rate is multiplied by decay_gamma
+    decay_gamma: float = 0.1
+    grad_clip: float = 0.0  # 0: off
+
+
+@dataclass
+class ScheduleConfig:
+    """Iterations per stage and how often to log, validate and checkpoint."""
+
+    stage1: int = 80000  # VAE + view-factorising RGB-D embedding
+    stage2: int = 80000  # pose-dependent features + pose head, VAE frozen
+    stage3: int = 40000  # everything, fine-tuned
+    batch_size: int = 8
+    log_every: int = 50
+    val_every: int = 5000
+    checkpoint_every: int = 1000
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on."""
+
+    model: dict = field(default_factory=dict)  # cass.models.ModelConfig fields
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    model_preset: str = "cpu"
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    amp: bool = True  # mixed precision on CUDA (ignored on CPU)
+    deterministic: bool = False  # torch deterministic algorithms (slower on CUDA)
+
+    def stage_iterations(self) -> tuple[int, int, int]:
+        s = self.schedule
+        return (s.stage1, s.stage2, s.stage3)
+
+
+_SECTIONS = {"data": DataConfig, "optim": OptimConfig, "schedule": ScheduleConfig}
+
+
+def config_to_dict(cfg: TrainConfig) -> dict:
+    """Plain nested dict (YAML/JSON/checkpoint friendly)."""
+    return dataclasses.asdict(cfg)
+
+
+def _coerce(value, current, key: str):
+    """Convert an override string (or YAML value) to the type of the current value."""
+    if isinstance(value, str) and isinstance(current, float):
+        try:  # YAML 1.1 reads "3e-4" as a string
+            return float(value)
+        except ValueError:
+            raise InputError(f"config {key}={value!r}: expected a number") from None
+    if isinstance(value, str) and not isinstance(current, str):
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise InputError(f"config {key}={value!r}: not a valid value") from None
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise InputError(f"config {key}={value!r}: expected true or false")
+        return value
+    if isinstance(current, int) and not isinstance(current, bool):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise InputError(f"config {key}={value!r}: expected an integer")
+        return value
+    if isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"config {key}={value!r}: expected a number")
+        return float(value)
+    if isinstance(current, str):
+        return str(value)
+    return value
+
+
+def _parse_scalar(raw: str):
+    """``"3e-4"`` -> 3e-4, ``"12"`` -> 12, ``"true"`` -> True, ``"[1, 2]"`` -> [1, 2]."""
+    for kind in (int, float):
+        try:
+            return kind(raw)
+        except ValueError:
+            pass
+    try:
+        return yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise InputError(f"config value {raw!r}: not a valid value") from None
+
+
+def config_from_dict(d: dict, source: str = "config") -> TrainConfig:
+    """Build a :class:`TrainConfig` from a nested dict; unknown keys raise InputError."""
+    cfg = TrainConfig()
+    for key, value in (d or {}).items():
+        if key in _SECTIONS:
+            if not isinstance(value, dict):
+                raise InputError(f"{source}: section {key!r} must be a mapping")
+            section = getattr(cfg, key)
+            names = {f.name for f in dataclasses.fields(section)}
+            for k, v in value.items():
+                if k not in names:
+                    raise InputError(
+                        f"{source}: unknown key {key}.{k}; expected one of {sorted(names)}"
+                    )
+                setattr(section, k, _coerce(v, getattr(section, k), f"{key}.{k}"))
+        elif key == "model":
+            if not isinstance(value, dict):
+                raise InputError(f"{source}: section 'model' must be a mapping")
+            cfg.model = dict(value)
+        elif key in {f.name for f in dataclasses.fields(TrainConfig)}:
+            setattr(cfg, key, _coerce(value, getattr(cfg, key), key))
+        else:
+            raise InputError(f"{source}: unknown key {key!r}")
+    return cfg
+
+
+def apply_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
+    """Apply ``section.key=value`` strings (``model.latent_dim=128``, ``seed=3``)."""
+    d = config_to_dict(cfg)
+    for item in overrides or []:
+        if "=" not in item:
+            raise InputError(f"override {item!r}: expected key=value, e.g. optim.lr=3e-4")
+        key, raw = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = d
+        for p in parts[:-1]:
+            if not isinstance(node.get(p), dict):
+                raise InputError(f"override {item!r}: unknown section {p!r}")
+            node = node[p]
+        if parts[0] == "model":
+            node[parts[-1]] = _parse_scalar(raw)  # checked by ModelConfig.from_dict
+        elif parts[-1] not in node:
+            raise InputError(f"override {item!r}: unknown key {key!r}")
+        else:
+            node[parts[-1]] = _coerce(raw, node[parts[-1]], key)
+    return config_from_dict(d, "overrides")
+
+
+def load_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:
+    """Read a YAML preset (or the defaults when ``path`` is None) and apply overrides."""
+    d: dict = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise InputError(f"--config {p}: file not found")
+        try:
+            d = yaml.safe_load(p.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise InputError(f"{p}: not valid YAML ({exc})") from None
+        if not isinstance(d, dict):
+            raise InputError(f"{p}: expected a mapping at the top level")
+    return apply_overrides(config_from_dict(d, str(path or "defaults")), overrides or [])

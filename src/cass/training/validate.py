@@ -1,0 +1,111 @@
+"""Validation during training: the NOCS metrics and the reconstruction CD on the val split.
+
+Masks are the ground-truth ones (every annotated instance is a detection with score 1),
+so the numbers measure pose, size and shape, not detection.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import torch
+
+__all__ = ["predictions_to_results", "make_validator", "VAL_METRICS"]
+
+VAL_METRICS = ("IoU25", "IoU50", "IoU75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
+
+
+def _pose_matrix(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
+    """Group per-instance ground truth and predictions into per-frame NOCS result dicts.
+
+    Args:
+        items: instance items (``frame``, ``class_id``, ``R``, ``t``, ``size``,
+            ``symmetric``, ``model_points`` as numpy or tensors).
+        preds: matching predictions (``R`` (3,3), ``t`` (3,), ``size`` (3,), ``recon`` (M,3)).
+
+    Returns:
+        One dict per frame with the keys :mod:`cass.evaluation` reads (poses as ``[R|t]``
+        with metric extents, which the metrics treat like ``[sR|t]`` with normalised ones).
+    """
+    frames: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for item, pred in zip(items, preds, strict=True):
+        f = frames[str(item["frame"])]
+        cid = int(item["class_id"])
+        f["gt_class_ids"].append(cid)
+        f["gt_RTs"].append(_pose_matrix(np.asarray(item["R"], float), np.asarray(item["t"], float)))
+        f["gt_scales"].append(np.asarray(item["size"], float))
+        # a symmetric mug is one whose handle is hidden
+        f["gt_handle_visibility"].append(0 if cid == 6 and bool(item["symmetric"]) else 1)
+        f["gt_clouds"].append(np.asarray(item["model_points"], float))
+        f["pred_class_ids"].append(cid)
+        f["pred_RTs"].append(_pose_matrix(pred["R"], pred["t"]))
+        f["pred_scales"].append(np.asarray(pred["size"], float))
+        f["pred_scores"].append(1.0)
+        f["pred_clouds"].append(np.asarray(pred["recon"], float))
+    out = []
+    for name, f in frames.items():
+        rec = {k: (np.asarray(v) if not k.endswith("clouds") else v) for k, v in f.items()}
+        rec["image_path"] = name
+        out.append(rec)
+    return out
+
+
+def make_validator(cfg, model_config: dict, device: torch.device, batch_size: int = 16):
+    """A ``(net, step) -> {metric: value}`` function over the config's val split.
+
+    Returns ``None`` when the data has no val split (validation is then skipped).
+    """
+    from pathlib import Path
+
+    from cass.evaluation import NocsEvaluator
+    from cass.training.distributed import DistInfo
+    from cass.training.trainer import build_instances, to_device
+
+    d = cfg.data
+    if not (Path(d.root) / d.val_split).is_dir():
+        return None
+    dataset = build_instances(cfg, model_config, d.val_split, False, DistInfo())
+    n = len(dataset) if d.val_instances <= 0 else min(d.val_instances, len(dataset))
+    if n == 0:
+        return None
+    indices = np.linspace(0, len(dataset) - 1, n).round().astype(int)
+
+    def validate(net, step: int) -> dict[str, float]:
+        net.eval()
+        items, preds = [], []
+        with torch.no_grad():
+            for start in range(0, n, batch_size):
+                chunk = [dataset[int(i)] for i in indices[start : start + batch_size]]
+                batch = {
+                    k: torch.stack([c[k] for c in chunk])
+                    for k in chunk[0]
+                    if torch.is_tensor(chunk[0][k])
+                }
+                out = net.predict(to_device(batch, device))
+                for j, c in enumerate(chunk):
+                    items.append(
+                        {k: (v.numpy() if torch.is_tensor(v) else v) for k, v in c.items()}
+                    )
+                    preds.append(
+                        {k: out[k][j].float().cpu().numpy() for k in ("R", "t", "size", "recon")}
+                    )
+        evaluator = NocsEvaluator()
+        for record in predictions_to_results(items, preds):
+            evaluator.process(record)
+        report = evaluator.evaluate()
+        mean = report.metrics["mean"] or {}
+        scores = {k: float(mean[k]) for k in VAL_METRICS if mean.get(k) is not None}
+        recon = report.reconstruction_table()
+        if recon and recon.get("mean"):
+            scores["CD"] = float(recon["mean"]["CD"])
+        return scores
+
+    return validate

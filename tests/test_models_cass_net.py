@@ -1,0 +1,314 @@
+"""The assembled CassNet: stages, gradients, ablations, prediction, a short training run."""
+
+import pytest
+import torch
+
+from cass.errors import InputError
+from cass.models import (
+    KEYS_PREDICT,
+    PRESETS,
+    CassNet,
+    ModelConfig,
+    check_batch,
+    count_parameters,
+    example_batch,
+)
+
+ABLATIONS = [{}, {"no_cass": True}, {"no_dm": True}, {"no_vae": True}, {"no_bm": True}]
+IDS = ["full", "no_cass", "no_dm", "no_vae", "no_bm"]
+
+
+@pytest.fixture(autouse=True)
+def _seed_and_one_thread():
+    # tiny models gain nothing from threads, and on a shared 2-core machine two threads
+    # contending with another process make these steps ten times slower
+    torch.manual_seed(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def tiny(**overrides):
+    return CassNet(ModelConfig.tiny(**overrides))
+
+
+def batch_for(net, B=3, B3=2, S=32, seed=0):
+    return example_batch(net.cfg, B, B3, S, seed=seed)
+
+
+def _frozen_and_trainable(net, stage):
+    trainable = {id(p) for m in net.stage_modules(stage) for p in m.parameters()}
+    params = dict(net.named_parameters())
+    return (
+        {n: p for n, p in params.items() if id(p) in trainable},
+        {n: p for n, p in params.items() if id(p) not in trainable},
+    )
+
+
+@pytest.mark.parametrize("overrides", ABLATIONS, ids=IDS)
+@pytest.mark.parametrize("stage", [1, 2, 3])
+def test_every_trainable_parameter_gets_a_gradient_frozen_ones_none(overrides, stage):
+    net = tiny(**overrides)
+    net.set_stage(stage)
+    net.train()
+    out = net(batch_for(net), stage)
+    assert out["loss"].requires_grad and torch.isfinite(out["loss"])
+    for k, v in out.items():
+        assert v.ndim == 0 and torch.isfinite(v), k
+        if k != "loss":
+            assert not v.requires_grad, k
+    out["loss"].backward()
+    trainable, frozen = _frozen_and_trainable(net, stage)
+    assert trainable
+    for name, p in trainable.items():
+        assert p.requires_grad, name
+        assert p.grad is not None, f"{name} got no gradient in stage {stage}"
+        assert torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, f"{name} got an all-zero gradient in stage {stage}"
+    for name, p in frozen.items():
+        assert not p.requires_grad and p.grad is None, name
+    if stage == 3:
+        assert not frozen
+
+
+def test_stage_losses_and_keys():
+    net = tiny()
+    b = batch_for(net)
+    out1 = net(b, 1)
+    assert {"loss", "cass", "cd_3d", "cd_rgbd", "kl"} <= set(out1) and "pose" not in out1
+    beta = net.cfg.kl_weight
+    torch.testing.assert_close(
+        out1["loss"].detach(), out1["cd_3d"] + out1["cd_rgbd"] + beta * out1["kl"]
+    )
+    out2 = net(b, 2)
+    assert {"loss", "pose", "rot_err", "trans_err"} <= set(out2) and "cass" not in out2
+    torch.testing.assert_close(out2["loss"].detach(), out2["pose"])
+    net.eval()  # deterministic, so the stage-3 sum can be checked against stages 1 and 2
+    o1, o2, o3 = net(b, 1), net(b, 2), net(b, 3)
+    torch.testing.assert_close(o3["cass"], o1["cass"])
+    torch.testing.assert_close(o3["pose"], o2["pose"])
+    torch.testing.assert_close(o3["loss"], o1["loss"] + net.cfg.pose_weight * o2["loss"])
+
+
+def test_no_bm_losses():
+    net = tiny(no_bm=True)
+    out = net(batch_for(net), 1)
+    assert "code_l2" in out and out["code_l2"] > 0
+    cfg = net.cfg
+    expected = out["cd_3d"] + cfg.kl_weight * out["kl"] + cfg.code_weight * out["code_l2"]
+    torch.testing.assert_close(out["loss"].detach(), expected)
+    assert net.rgbd_encoder.head.logvar is None  # a regression, no sampling
+
+
+def test_ablation_structure():
+    assert tiny(no_cass=True).pose_head.in_dim == 2 * 32
+    assert tiny().pose_head.in_dim == 3 * 32
+    shared = tiny()
+    assert shared.geo_encoder is None and shared.geometry_encoder is shared.vae.encoder
+    sep = tiny(no_dm=True)
+    assert sep.geometry_encoder is sep.geo_encoder and sep.geo_encoder is not sep.vae.encoder
+    ae = tiny(no_vae=True)
+    assert ae.vae.head.logvar is None and ae.rgbd_encoder.head.logvar is None
+    assert ae(batch_for(ae), 1)["kl"].item() == 0.0
+
+
+def test_set_stage_freezes_batchnorm_statistics_and_survives_train():
+    net = tiny()
+    net.set_stage(2)
+    net.train()
+    assert not net.vae.training and not net.decoder.training and not net.rgbd_encoder.training
+    assert net.pho_feature.training and net.pose_head.training
+    frozen_bn = {k: v.clone() for k, v in net.vae.state_dict().items() if "running" in k}
+    frozen_bn.update(
+        {f"rgbd.{k}": v.clone() for k, v in net.rgbd_encoder.state_dict().items() if "running" in k}
+    )
+    live_before = net.pho_feature.cnn.stem[1].running_mean.clone()
+    net(batch_for(net), 2)["loss"].backward()
+    for k, v in net.vae.state_dict().items():
+        if "running" in k:
+            assert torch.equal(v, frozen_bn[k]), k
+    for k, v in net.rgbd_encoder.state_dict().items():
+        if "running" in k:
+            assert torch.equal(v, frozen_bn[f"rgbd.{k}"]), k
+    assert not torch.equal(net.pho_feature.cnn.stem[1].running_mean, live_before)
+    net.eval()  # e.g. validation
+    assert not any(m.training for m in net.modules())
+    net.set_stage(2)  # back to training the stage, frozen modules still in eval mode
+    assert net.pose_head.training and not net.vae.training
+    net.set_stage(3)
+    assert all(m.training for m in net.modules())
+
+
+def test_stage_errors():
+    net = tiny()
+    net.set_stage(1)
+    with pytest.raises(InputError, match=r"set_stage\(2\)"):
+        net(batch_for(net), 2)
+    with pytest.raises(InputError, match="1, 2 or 3"):
+        net.set_stage(4)
+    with pytest.raises(InputError, match="1, 2 or 3"):
+        net.stage_modules(0)
+
+
+def test_batch_errors_name_the_key():
+    net = tiny()
+    b = batch_for(net)
+    missing = {k: v for k, v in b.items() if k != "model_points"}
+    with pytest.raises(InputError, match="'model_points'"):
+        net(missing, 1)
+    bad = dict(b, shapes=b["shapes"][..., :2])
+    with pytest.raises(InputError, match=r"batch\['shapes'\].*\(B3, M3, 3\)"):
+        net(bad, 1)
+    bad = dict(b, points=b["points"][:, :-1])
+    with pytest.raises(InputError, match=r"batch\['points'\].*\(B, P, 3\)"):
+        net(bad, 2)
+    bad = dict(b, choose=b["choose"].float())
+    with pytest.raises(InputError, match=r"batch\['choose'\].*long"):
+        net(bad, 2)
+    bad = dict(b, class_id=b["class_id"] + 6)
+    with pytest.raises(InputError, match="class_id"):
+        net(bad, 2)
+    with pytest.raises(InputError, match="B >= 1"):
+        check_batch({k: v[:0] for k, v in b.items()}, KEYS_PREDICT)
+
+
+@pytest.mark.parametrize("B", [1, 3])
+@pytest.mark.parametrize("S", [32, 40])
+def test_predict_deterministic_proper_rotation_and_size(B, S):
+    net = tiny()
+    b = batch_for(net, B=B, S=S)
+    net(b, 3)  # move the BatchNorm statistics off their initial values
+    net.eval()
+    inputs = {k: b[k] for k in KEYS_PREDICT}  # the 3D branch and ground truth are not needed
+    p1, p2 = net.predict(inputs), net.predict(inputs)
+    M, N = net.cfg.n_points, net.cfg.latent_dim
+    shapes = {"R": (B, 3, 3), "t": (B, 3), "quaternion": (B, 4), "recon": (B, M, 3)}
+    shapes.update({"size": (B, 3), "code": (B, N)})
+    for k, shape in shapes.items():
+        assert p1[k].shape == shape, k
+        assert torch.equal(p1[k], p2[k]), k
+        assert not p1[k].requires_grad
+    R = p1["R"]
+    torch.testing.assert_close(
+        R @ R.transpose(1, 2), torch.eye(3).expand(B, 3, 3), atol=1e-5, rtol=0
+    )
+    torch.testing.assert_close(torch.linalg.det(R), torch.ones(B), atol=1e-5, rtol=0)
+    torch.testing.assert_close(p1["quaternion"].norm(dim=1), torch.ones(B))
+    torch.testing.assert_close(p1["size"], p1["recon"].amax(1) - p1["recon"].amin(1))
+    # the translation is an offset from the observed patch's centroid
+    shift = torch.tensor([0.1, -0.05, 0.3])
+    p3 = net.predict(dict(inputs, points=inputs["points"] + shift))
+    torch.testing.assert_close(p3["t"], p1["t"] + shift, atol=1e-5, rtol=0)
+    torch.testing.assert_close(p3["R"], p1["R"], atol=1e-5, rtol=0)
+
+
+RGBD_KEYS = ("rgb", "choose", "points", "class_id", "model_points", "R", "t", "size", "symmetric")
+
+
+@pytest.mark.parametrize("overrides", [{}, {"no_bm": True}], ids=["full", "no_bm"])
+def test_either_half_of_the_batch_may_be_absent(overrides):
+    net = tiny(**overrides)
+    b = batch_for(net, B=2, B3=2)
+    no_shapes = {k: v for k, v in b.items() if k not in ("shapes", "shape_class_id")}
+    empty_shapes = dict(b, shapes=b["shapes"][:0], shape_class_id=b["shape_class_id"][:0])
+    for batch in (no_shapes, empty_shapes):
+        for stage in (1, 2, 3):
+            out = net(batch, stage)
+            assert torch.isfinite(out["loss"])
+            if stage != 2:
+                assert out["cd_3d"].item() == 0.0 and out["cd_rgbd"] > 0
+            out["loss"].backward()
+    shapes_only = {k: v for k, v in b.items() if k not in RGBD_KEYS}
+    net.zero_grad(set_to_none=True)
+    out = net(shapes_only, 1)
+    assert out["cd_rgbd"].item() == 0.0 and out["cd_3d"] > 0
+    out["loss"].backward()
+    assert all(p.grad is None for p in net.rgbd_encoder.parameters())
+    assert all(p.grad is not None for p in net.vae.parameters())
+    with pytest.raises(InputError, match="'rgb'"):
+        net(shapes_only, 2)
+    with pytest.raises(InputError, match="RGB-D half"):
+        net({}, 1)
+
+
+def test_float64_and_state_dict_round_trip():
+    net = tiny().double()
+    b = example_batch(net.cfg, 2, 2, 32, dtype=torch.float64)
+    out = net(b, 3)
+    assert out["loss"].dtype == torch.float64
+    net.eval()
+    other = tiny().double()
+    other.load_state_dict(net.state_dict())
+    other.eval()
+    for k, v in net.predict(b).items():
+        torch.testing.assert_close(other.predict(b)[k], v)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_cuda_forward_backward_and_predict():
+    net = tiny().cuda()
+    b = example_batch(net.cfg, 3, 2, 32, device="cuda")
+    for stage in (1, 2, 3):
+        net.set_stage(stage)
+        net(b, stage)["loss"].backward()
+    net.eval()
+    assert net.predict(b)["R"].device.type == "cuda"
+
+
+def test_short_training_run_lowers_each_loss():
+    torch.manual_seed(0)
+    net = tiny()
+    b = batch_for(net, B=4, B3=4, S=32, seed=1)
+
+    def run(stage, steps, lr):
+        net.set_stage(stage)
+        net.train()
+        opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=lr)
+        hist = []
+        for _ in range(steps):
+            out = net(b, stage)
+            opt.zero_grad()
+            out["loss"].backward()
+            opt.step()
+            hist.append({k: v.item() for k, v in out.items()})
+        return hist
+
+    def start_end(hist, key):
+        first = sum(h[key] for h in hist[:3]) / 3
+        last = sum(h[key] for h in hist[-3:]) / 3
+        return first, last
+
+    h1 = run(1, 40, 3e-3)
+    for key in ("cd_3d", "cd_rgbd", "cass"):
+        first, last = start_end(h1, key)
+        assert last < 0.6 * first, (key, first, last)
+    h2 = run(2, 40, 3e-3)
+    first, last = start_end(h2, "pose")
+    assert last < 0.5 * first, ("pose", first, last)
+    h3 = run(3, 20, 1e-3)
+    first, last = start_end(h3, "loss")
+    assert last < first, ("stage-3 loss", first, last)
+
+
+def test_count_parameters_per_preset():
+    totals = {}
+    for name in sorted(PRESETS):
+        net = CassNet(ModelConfig.preset(name))
+        counts = count_parameters(net)
+        print(name, counts)
+        assert set(counts) == {
+            "vae",
+            "decoder",
+            "rgbd_encoder",
+            "pho_feature",
+            "pose_head",
+            "total",
+        }
+        # the shared PointNet lives under vae only, so the children add up to the total
+        assert counts["total"] == sum(v for k, v in counts.items() if k != "total")
+        assert counts["total"] == sum(p.numel() for p in net.parameters())
+        totals[name] = counts["total"]
+    assert totals["tiny"] < totals["cpu"] < totals["paper"]
+    sep = count_parameters(tiny(no_dm=True))
+    assert sep["geo_encoder"] == sum(p.numel() for p in tiny().vae.encoder.parameters())

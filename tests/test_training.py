@@ -1,0 +1,214 @@
+"""The training loop on the tiny preset: stages, logs, exact resume, errors, DDP with gloo."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from cass.datasets.generate import GenerateConfig, generate
+from cass.errors import InputError
+from cass.geometry.projection import Intrinsics
+from cass.training import TrainingError, load_config, train
+from cass.training.checkpoint import load_checkpoint
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+SMALL = Intrinsics(577.5 / 4, 577.5 / 4, 79.5, 59.5, 160, 120)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("train_data")
+    for split, frames in (("train", 6), ("val", 2)):
+        generate(
+            GenerateConfig(
+                out=str(root),
+                split=split,
+                frames=frames,
+                seed=1,
+                frames_per_scene=2,
+                intrinsics=SMALL,
+                noise=False,
+            ),
+            progress=False,
+        )
+    return root
+
+
+def tiny(data, *overrides):
+    torch.set_num_threads(1)
+    return load_config(CONFIGS / "tiny.yaml", [f"data.root={data}", *overrides])
+
+
+def state(path):
+    return load_checkpoint(path)["model"]
+
+
+def test_config_presets_and_overrides():
+    for name in ("tiny", "cpu", "paper"):
+        cfg = load_config(CONFIGS / f"{name}.yaml")
+        assert cfg.model_preset == name
+        assert all(n > 0 for n in cfg.stage_iterations())
+    cfg = load_config(
+        CONFIGS / "tiny.yaml",
+        ["optim.lr=3e-4", "schedule.stage1=9", "model.latent_dim=48", "data.augment=false"],
+    )
+    assert (cfg.optim.lr, cfg.schedule.stage1, cfg.model, cfg.data.augment) == (
+        3e-4,
+        9,
+        {"latent_dim": 48},
+        False,
+    )
+    with pytest.raises(InputError, match="unknown key 'optim.lrr'"):
+        load_config(None, ["optim.lrr=1"])
+    with pytest.raises(InputError, match="expected an integer"):
+        load_config(None, ["schedule.stage1=many"])
+    with pytest.raises(InputError, match="key=value"):
+        load_config(None, ["seed"])
+
+
+def test_tiny_run_writes_every_artefact(data, tmp_path):
+    out = tmp_path / "run"
+    result = train(tiny(data), out, progress=False)
+    assert result["step"] == 6 + 6 + 4
+    for name in (
+        "checkpoint.pt",
+        "stage1.pt",
+        "stage2.pt",
+        "stage3.pt",
+        "model.pt",
+        "config.yaml",
+        "scalars.csv",
+        "loss_stage1.png",
+        "loss_stage3.png",
+    ):
+        assert (out / name).is_file(), name
+    ckpt = load_checkpoint(out / "checkpoint.pt")
+    assert ckpt["stage"] == 3 and ckpt["step"] == 16
+    assert ckpt["categories"] == ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    assert ckpt["config"]["model_preset"] == "tiny" and ckpt["git_commit"]
+    rows = (out / "scalars.csv").read_text().splitlines()
+    names = {r.split(",")[3] for r in rows[1:]}
+    assert {"loss", "lr", "sec_per_it"} <= names
+
+
+def test_killed_and_resumed_run_ends_with_identical_weights(data, tmp_path):
+    straight = tmp_path / "straight"
+    train(tiny(data), straight, progress=False)
+
+    def kill_at_step_8(step):
+        if step == 8:  # mid stage 2; the last checkpoint is at stage 2 iteration 0 or 3
+            raise KeyboardInterrupt
+
+    broken = tmp_path / "broken"
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(data), broken, progress=False, step_hook=kill_at_step_8)
+    assert load_checkpoint(broken / "checkpoint.pt")["step"] < 8
+    train(tiny(data), broken, resume=True, progress=False)
+    a, b = state(straight / "model.pt"), state(broken / "model.pt")
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+
+
+def test_resume_refuses_another_config_and_a_used_folder(data, tmp_path):
+    out = tmp_path / "run"
+    train(tiny(data, "schedule.stage2=0", "schedule.stage3=0"), out, progress=False)
+    with pytest.raises(InputError, match="already holds a run"):
+        train(tiny(data), out, progress=False)
+    with pytest.raises(InputError, match="another model config.*latent_dim"):
+        train(tiny(data, "model.latent_dim=40"), out, resume=True, progress=False)
+    with pytest.raises(InputError, match="no checkpoint"):
+        train(tiny(data), tmp_path / "empty", resume=True, progress=False)
+
+
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(data, tmp_path, monkeypatch):
+    from cass.models import CassNet
+
+    forward = CassNet.forward
+    calls = {"n": 0}
+
+    def poisoned(self, batch, stage):
+        calls["n"] += 1
+        out = forward(self, batch, stage)
+        if calls["n"] == 5:
+            out["loss"] = out["loss"] * float("nan")
+        return out
+
+    monkeypatch.setattr(CassNet, "forward", poisoned)
+    out = tmp_path / "run"
+    with pytest.raises(TrainingError, match=r"non-finite loss at stage 1, iteration 4"):
+        train(tiny(data), out, progress=False)
+    good = load_checkpoint(out / "checkpoint.pt")
+    assert good["step"] == 3
+    assert all(torch.isfinite(v).all() for v in good["model"].values() if v.is_floating_point())
+
+
+def test_bad_data_directory(tmp_path):
+    (tmp_path / "nothing").mkdir()
+    with pytest.raises(InputError):
+        train(tiny(tmp_path / "nothing"), tmp_path / "run", progress=False)
+
+
+def test_cli_train_end_to_end(data, tmp_path, capsys):
+    from cass.cli import main
+
+    code = main(
+        [
+            "train",
+            "--config",
+            str(CONFIGS / "tiny.yaml"),
+            "--data",
+            str(data),
+            "--out",
+            str(tmp_path / "run"),
+            "--quiet",
+            "--set",
+            "schedule.stage3=2",
+            "--set",
+            "schedule.val_every=6",
+        ]
+    )
+    assert code == 0
+    assert "14 iterations" in capsys.readouterr().out
+    rows = (tmp_path / "run" / "scalars.csv").read_text()
+    assert "val/IoU25" in rows and "val/CD" in rows
+    assert (
+        main(["train", "--data", str(data), "--out", str(tmp_path / "r2"), "--set", "optim.nope=1"])
+        == 2
+    )
+
+
+def test_ddp_two_cpu_processes_stay_in_sync(data, tmp_path):
+    """torchrun with the gloo backend: two ranks train and end with identical weights."""
+    out = tmp_path / "ddp"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node",
+        "2",
+        "--master_port",
+        "29517",
+        "-m",
+        "cass.cli",
+        "train",
+        "--config",
+        str(CONFIGS / "tiny.yaml"),
+        "--data",
+        str(data),
+        "--out",
+        str(out),
+        "--quiet",
+        "--no-val",
+        "--set",
+        "device=cpu",
+    ]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [r.split(",") for r in (out / "scalars.csv").read_text().splitlines()[1:]]
+    spreads = [float(r[4]) for r in rows if r[3] == "dist/param_spread"]
+    assert len(spreads) == 3 and max(spreads) == 0.0
