@@ -212,3 +212,32 @@ def test_ddp_two_cpu_processes_stay_in_sync(data, tmp_path):
     rows = [r.split(",") for r in (out / "scalars.csv").read_text().splitlines()[1:]]
     spreads = [float(r[4]) for r in rows if r[3] == "dist/param_spread"]
     assert len(spreads) == 3 and max(spreads) == 0.0
+
+
+def test_trained_model_scored_on_a_split_with_ground_truth_masks(data, tmp_path):
+    from cass.cli import main
+    from cass.training.validate import evaluate_checkpoint
+
+    out = tmp_path / "run"
+    train(tiny(data), out, progress=False)
+    report = evaluate_checkpoint(out / "model.pt", data, "val", tmp_path / "eval", device="cpu")
+    assert report.frames == 2
+    assert (tmp_path / "eval" / "report.md").is_file()
+    assert report.reconstruction_table()["mean"]["pairs"] > 0
+    # the written result pickles are what `cass evaluate` scores, with the same numbers
+    assert (
+        main(
+            [
+                "evaluate",
+                str(tmp_path / "eval" / "results"),
+                "--quiet",
+                "--json",
+                str(tmp_path / "m.json"),
+            ]
+        )
+        == 0
+    )
+    import json
+
+    again = json.loads((tmp_path / "m.json").read_text())["metrics"]["mean"]
+    assert again == report.metrics["mean"]

@@ -58,6 +58,43 @@ def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
     return out
 
 
+def predict_instances(net, dataset, indices, device, batch_size: int = 16):
+    """Run ``net.predict`` (eval mode, no gradients) on dataset items ``indices``.
+
+    Returns:
+        ``(items, preds)``: the items as numpy dicts and per-item ``R, t, size, recon``.
+    """
+    from cass.training.trainer import to_device
+
+    net.eval()
+    items, preds = [], []
+    with torch.no_grad():
+        for start in range(0, len(indices), batch_size):
+            chunk = [dataset[int(i)] for i in indices[start : start + batch_size]]
+            batch = {
+                k: torch.stack([c[k] for c in chunk])
+                for k in chunk[0]
+                if torch.is_tensor(chunk[0][k])
+            }
+            out = net.predict(to_device(batch, device))
+            for j, c in enumerate(chunk):
+                items.append({k: (v.numpy() if torch.is_tensor(v) else v) for k, v in c.items()})
+                preds.append(
+                    {k: out[k][j].float().cpu().numpy() for k in ("R", "t", "size", "recon")}
+                )
+    return items, preds
+
+
+def score(items, preds, **evaluator_options):
+    """The :class:`~cass.evaluation.EvaluationReport` of instance predictions."""
+    from cass.evaluation import NocsEvaluator
+
+    evaluator = NocsEvaluator(**evaluator_options)
+    for record in predictions_to_results(items, preds):
+        evaluator.process(record)
+    return evaluator.evaluate()
+
+
 def make_validator(cfg, model_config: dict, device: torch.device, batch_size: int = 16):
     """A ``(net, step) -> {metric: value}`` function over the config's val split.
 
@@ -65,9 +102,8 @@ def make_validator(cfg, model_config: dict, device: torch.device, batch_size: in
     """
     from pathlib import Path
 
-    from cass.evaluation import NocsEvaluator
     from cass.training.distributed import DistInfo
-    from cass.training.trainer import build_instances, to_device
+    from cass.training.trainer import build_instances
 
     d = cfg.data
     if not (Path(d.root) / d.val_split).is_dir():
@@ -79,28 +115,7 @@ def make_validator(cfg, model_config: dict, device: torch.device, batch_size: in
     indices = np.linspace(0, len(dataset) - 1, n).round().astype(int)
 
     def validate(net, step: int) -> dict[str, float]:
-        net.eval()
-        items, preds = [], []
-        with torch.no_grad():
-            for start in range(0, n, batch_size):
-                chunk = [dataset[int(i)] for i in indices[start : start + batch_size]]
-                batch = {
-                    k: torch.stack([c[k] for c in chunk])
-                    for k in chunk[0]
-                    if torch.is_tensor(chunk[0][k])
-                }
-                out = net.predict(to_device(batch, device))
-                for j, c in enumerate(chunk):
-                    items.append(
-                        {k: (v.numpy() if torch.is_tensor(v) else v) for k, v in c.items()}
-                    )
-                    preds.append(
-                        {k: out[k][j].float().cpu().numpy() for k in ("R", "t", "size", "recon")}
-                    )
-        evaluator = NocsEvaluator()
-        for record in predictions_to_results(items, preds):
-            evaluator.process(record)
-        report = evaluator.evaluate()
+        report = score(*predict_instances(net, dataset, indices, device, batch_size))
         mean = report.metrics["mean"] or {}
         scores = {k: float(mean[k]) for k in VAL_METRICS if mean.get(k) is not None}
         recon = report.reconstruction_table()
@@ -109,3 +124,56 @@ def make_validator(cfg, model_config: dict, device: torch.device, batch_size: in
         return scores
 
     return validate
+
+
+def evaluate_checkpoint(checkpoint, data: str, split: str, out_dir, device: str = "auto"):
+    """Score a trained model on a split with ground-truth masks; writes the NOCS result
+    pickles (``results_*.pkl``, scorable by ``cass evaluate``) and the report to ``out_dir``.
+
+    Returns:
+        the :class:`~cass.evaluation.EvaluationReport`.
+    """
+    from pathlib import Path
+
+    from cass.evaluation import save_result
+    from cass.training.checkpoint import load_checkpoint
+    from cass.training.config import config_from_dict
+    from cass.training.distributed import DistInfo
+    from cass.training.trainer import build_instances, build_model, select_device
+
+    ckpt = load_checkpoint(checkpoint)
+    cfg = config_from_dict(ckpt["config"], str(checkpoint))
+    cfg.data.root = str(data)
+    net, model_config = build_model(cfg)
+    net.load_state_dict(ckpt["model"])
+    dev = select_device(device)
+    net.to(dev)
+    dataset = build_instances(cfg, model_config, split, False, DistInfo())
+    items, preds = predict_instances(net, dataset, np.arange(len(dataset)), dev)
+    out = Path(out_dir)
+    for record in predictions_to_results(items, preds):
+        name = record["image_path"].replace("/", "_")
+        save_result(out / "results" / f"results_{name}.pkl", record)
+    report = score(items, preds)
+    report.write(out)
+    return report
+
+
+def main(argv=None) -> int:
+    """``python -m cass.training.validate CHECKPOINT DATA [--split test] --out DIR``."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=evaluate_checkpoint.__doc__)
+    p.add_argument("checkpoint")
+    p.add_argument("data")
+    p.add_argument("--split", default="test")
+    p.add_argument("--out", required=True)
+    p.add_argument("--device", default="auto")
+    a = p.parse_args(argv)
+    report = evaluate_checkpoint(a.checkpoint, a.data, a.split, a.out, a.device)
+    print(report.markdown())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
