@@ -10,6 +10,7 @@ killed run and ends with exactly the weights of an uninterrupted one.
 from __future__ import annotations
 
 import math
+import os
 import random
 import time
 from collections.abc import Callable
@@ -192,6 +193,36 @@ def _stage_optimizer(net, cfg: TrainConfig, stage: int):
     return optimizer, scheduler
 
 
+def _check_finite(losses: dict, info, stage: int, it: int, run: _Run) -> None:
+    """Stop every rank when any rank's loss is not finite, before the weights change."""
+    finite = torch.isfinite(losses["loss"].detach()).float()
+    if distributed.all_reduce_mean(finite, info).item() < 1.0:
+        values = {k: float(v.detach()) for k, v in losses.items()}
+        raise TrainingError(
+            f"non-finite loss at stage {stage}, iteration {it} (step {run.step}): {values}; "
+            f"the last good checkpoint is {run.latest} (resume with --resume, e.g. with a "
+            "lower optim.lr)"
+        )
+
+
+def _optimizer_step(loss, optimizer, scaler, grad_clip: float) -> None:
+    """Backward, optional gradient clipping, and the step (with AMP's scaler on CUDA)."""
+    optimizer.zero_grad(set_to_none=True)
+    if scaler is not None:
+        scaler.scale(loss).backward()
+        scaler.unscale_(optimizer)
+    else:
+        loss.backward()
+    if grad_clip > 0:
+        params = [p for g in optimizer.param_groups for p in g["params"]]
+        torch.nn.utils.clip_grad_norm_(params, grad_clip)
+    if scaler is not None:
+        scaler.step(optimizer)
+        scaler.update()
+    else:
+        optimizer.step()
+
+
 def train(
     cfg: TrainConfig,
     out_dir: str | Path,
@@ -228,7 +259,7 @@ def train(
         raise InputError(f"--resume: no checkpoint in {out}")
     out.mkdir(parents=True, exist_ok=True)
 
-    device = select_device(cfg.device, int(__import__("os").environ.get("LOCAL_RANK", 0)))
+    device = select_device(cfg.device, int(os.environ.get("LOCAL_RANK", 0)))
     info = distributed.init(device)
     if device.type == "cuda":
         torch.cuda.set_device(device)
@@ -296,29 +327,8 @@ def train(
             with autocast:
                 losses = model(batch, stage)
             loss = losses["loss"]
-            finite = torch.isfinite(loss.detach()).float()
-            if distributed.all_reduce_mean(finite, info).item() < 1.0:
-                values = {k: float(v.detach()) for k, v in losses.items()}
-                raise TrainingError(
-                    f"non-finite loss at stage {stage}, iteration {it} (step {run.step}): "
-                    f"{values}; the last good checkpoint is {run.latest} (resume with "
-                    "--resume, e.g. with a lower optim.lr)"
-                )
-            optimizer.zero_grad(set_to_none=True)
-            if scaler is not None:
-                scaler.scale(loss).backward()
-                scaler.unscale_(optimizer)
-            else:
-                loss.backward()
-            if cfg.optim.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(
-                    [p for g in optimizer.param_groups for p in g["params"]], cfg.optim.grad_clip
-                )
-            if scaler is not None:
-                scaler.step(optimizer)
-                scaler.update()
-            else:
-                optimizer.step()
+            _check_finite(losses, info, stage, it, run)
+            _optimizer_step(loss, optimizer, scaler, cfg.optim.grad_clip)
             scheduler.step()
             run.step += 1
             for k, v in losses.items():
