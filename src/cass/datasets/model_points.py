@@ -23,7 +23,6 @@ Where they come from, by kind of dataset root:
 
 from __future__ import annotations
 
-import pickle
 import warnings
 import zlib
 from pathlib import Path
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from cass.categories import by_id
+from cass.datasets.reader import load_pickle
 from cass.datasets.record import FrameRecord
 from cass.errors import InputError
 
@@ -122,14 +122,7 @@ class ModelPointSource:
             pkl = models / f"{self.split}.pkl"
             self._spd = {}
             if pkl.is_file():
-                try:
-                    with open(pkl, "rb") as f:
-                        data = pickle.load(f)
-                except (pickle.UnpicklingError, EOFError, ValueError, AttributeError) as exc:
-                    raise InputError(f"{pkl}: not a readable model-points pickle ({exc})") from None
-                if not isinstance(data, dict):
-                    raise InputError(f"{pkl}: expected a dict model_id -> (N, 3) points")
-                self._spd = data
+                self._spd = load_pickle(pkl)  # SPD's dict: model_id -> (N, 3) points
         if model_id in self._spd:
             pts = np.asarray(self._spd[model_id], np.float32)
             if pts.ndim != 2 or pts.shape[1] != 3:

@@ -192,7 +192,8 @@ class NocsDataset:
         return _from_nocs_fit(annotated, meta, mask, coord, depth, intr, ref.path("coord"))
 
 
-def _load_pickle(path: Path) -> dict:
+def load_pickle(path: Path) -> dict:
+    """Unpickle a dict; an unreadable file or another type raises InputError naming it."""
     try:
         with open(path, "rb") as f:
             data = pickle.load(f)
@@ -220,7 +221,7 @@ def _require(data: dict, path: Path, keys: tuple[str, ...]) -> None:
 def _from_gt_pickle(path: Path, annotated, meta, mask) -> dict:
     """NOCS ``gts/`` dict. Rows map to mask ids by ``gt_instance_ids`` (cass) or, as in the
     NOCS release, by ascending instance id among the annotated instances."""
-    gt = _load_pickle(path)
+    gt = load_pickle(path)
     _require(gt, path, ("gt_class_ids", "gt_RTs", "gt_scales"))
     class_ids = np.asarray(gt["gt_class_ids"], np.int32).reshape(-1)
     n = len(class_ids)
@@ -252,7 +253,7 @@ def _from_gt_pickle(path: Path, annotated, meta, mask) -> dict:
 def _from_label_pickle(path: Path, annotated, meta, mask) -> dict:
     """SPD's ``_label.pkl``: instance_ids, class_ids (0-based), rotations, translations,
     scales (the metric diagonal), sizes (normalised extents), model_list."""
-    lab = _load_pickle(path)
+    lab = load_pickle(path)
     _require(
         lab, path, ("instance_ids", "class_ids", "rotations", "translations", "scales", "sizes")
     )
