@@ -1,4 +1,4 @@
-# A model worth using after about 2 hours on a 2-core CPU: about 0.14 / 0.12 / 0.22 s per
+# A model worth using after about 1.5 hours on a 2-core CPU: about 0.17 / 0.11 / 0.22 s per
 # iteration in stages 1 / 2 / 3 at batch 8 (4 RGB-D instances + 4 shapes), see README.
 # Override anything with --set, e.g. --set schedule.stage1=5000.
 model_preset: cpu
@@ -12,13 +12,14 @@ data:
   num_workers: 0
   val_instances: 200
 schedule:
-  stage1: 20000
-  stage2: 15000
-  stage3: 8000
+  stage1: 12000
+  stage2: 10000
+  stage3: 5000
   batch_size: 8
   log_every: 50
-  val_every: 2000
+  val_every: 4000
   checkpoint_every: 500
 optim:
   lr: 0.0003
-  decay_every: 12000
+  decay_every: 8000
+  stage3_lr_scale: 0.1

@@ -13,6 +13,7 @@ from cass.losses import (
     kl_divergence,
     pose_loss,
     quaternion_to_matrix,
+    rotation_loss,
     squared_distances,
 )
 
@@ -238,3 +239,36 @@ def test_quaternion_scalar_first_convention():
     torch.testing.assert_close(quaternion_to_matrix(torch.tensor([1.0, 0, 0, 0])), torch.eye(3))
     with pytest.raises(InputError, match=r"\(\.\.\., 4\)"):
         quaternion_to_matrix(torch.zeros(3))
+
+
+def _rot(axis: str, theta: float) -> torch.Tensor:
+    c, s = math.cos(theta), math.sin(theta)
+    m = {
+        "x": [[1, 0, 0], [0, c, -s], [0, s, c]],
+        "y": [[c, 0, s], [0, 1, 0], [-s, 0, c]],
+        "z": [[c, -s, 0], [s, c, 0], [0, 0, 1]],
+    }[axis]
+    return torch.tensor(m, dtype=torch.float64)
+
+
+def test_rotation_loss_hand_computed():
+    theta = 0.7
+    eye = torch.eye(3, dtype=torch.float64).expand(4, 3, 3)
+    R = torch.stack([_rot("z", theta), _rot("y", theta), _rot("x", theta), _rot("y", theta)])
+    sym = torch.tensor([False, False, True, True])
+    got = rotation_loss(R, eye, sym)
+    full = 4 * (1 - math.cos(theta))  # |R - I|_F^2 = 2 tr(I - R) = 4 (1 - cos)
+    axis = 2 * (1 - math.cos(theta))  # the y axis turned by theta about x
+    torch.testing.assert_close(got, torch.tensor([full, full, axis, 0.0], dtype=torch.float64))
+
+
+def test_rotation_loss_has_no_flipped_minimum():
+    # ADD-like losses can prefer a flip; this one grows monotonically with the angle
+    angles = torch.linspace(0, math.pi, 9)
+    R = torch.stack([_rot("x", float(a)) for a in angles])
+    got = rotation_loss(
+        R, torch.eye(3, dtype=torch.float64).expand(9, 3, 3), torch.zeros(9, dtype=bool)
+    )
+    assert bool((got[1:] > got[:-1]).all())
+    with pytest.raises(InputError, match="rotation_loss"):
+        rotation_loss(R[:, :2], R, torch.zeros(9, dtype=bool))

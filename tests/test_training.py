@@ -69,6 +69,19 @@ def test_config_presets_and_overrides():
         load_config(None, ["seed"])
 
 
+def test_stage_three_fine_tunes_at_a_scaled_learning_rate():
+    from cass.training.trainer import _stage_optimizer, build_model
+
+    cfg = load_config(CONFIGS / "tiny.yaml", ["optim.lr=2e-4", "optim.stage3_lr_scale=0.25"])
+    net, _ = build_model(cfg)
+    lrs = []
+    for stage in (1, 2, 3):
+        net.set_stage(stage)
+        optimizer, _ = _stage_optimizer(net, cfg, stage)
+        lrs.append(optimizer.param_groups[0]["lr"])
+    assert lrs == pytest.approx([2e-4, 2e-4, 5e-5])
+
+
 def test_tiny_run_writes_every_artefact(data, tmp_path):
     out = tmp_path / "run"
     result = train(tiny(data), out, progress=False)

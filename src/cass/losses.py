@@ -21,6 +21,7 @@ __all__ = [
     "kl_divergence",
     "pose_loss",
     "quaternion_to_matrix",
+    "rotation_loss",
     "squared_distances",
 ]
 
@@ -170,6 +171,36 @@ def pose_loss(
     nearest = torch.gather(gt, 1, nn_idx.unsqueeze(-1).expand(-1, -1, 3))
     adds = _safe_norm(pred - nearest).mean(dim=1)
     return torch.where(sym, adds, add)
+
+
+def rotation_loss(R_pred: Tensor, R_gt: Tensor, symmetric: Tensor) -> Tensor:
+    """Direct rotation error: ``|R - R*|_F^2``, or ``|R e_y - R* e_y|^2`` for symmetric rows.
+
+    ``|R - R*|_F^2 = 4 (1 - cos theta)`` for a rotation error ``theta`` (8 at 180 degrees)
+    and has no minimum other than ``R = R*``; for symmetric rows only the symmetry axis
+    (canonical y) is compared, ``2 (1 - cos)`` of the angle between the axes.
+
+    Args:
+        R_pred: ``(B, 3, 3)`` predicted rotations.
+        R_gt: ``(B, 3, 3)`` ground-truth rotations.
+        symmetric: ``(B,)`` bool, rows compared up to a turn about y.
+
+    Returns:
+        ``(B,)`` squared distances (unitless).
+    """
+    B = R_gt.shape[0]
+    if tuple(R_pred.shape) != (B, 3, 3) or tuple(R_gt.shape) != (B, 3, 3):
+        raise InputError(
+            f"rotation_loss: expected R_pred and R_gt of shape (B, 3, 3), got "
+            f"{tuple(R_pred.shape)} and {tuple(R_gt.shape)}"
+        )
+    if tuple(symmetric.shape) != (B,):
+        raise InputError(
+            f"rotation_loss symmetric: expected shape ({B},), got {tuple(symmetric.shape)}"
+        )
+    full = (R_pred - R_gt).square().sum(dim=(1, 2))
+    axis = (R_pred[:, :, 1] - R_gt[:, :, 1]).square().sum(dim=1)
+    return torch.where(symmetric.to(torch.bool), axis, full)
 
 
 def quaternion_to_matrix(q: Tensor) -> Tensor:

@@ -24,7 +24,7 @@ import torch
 from torch import Tensor, nn
 
 from cass.errors import InputError
-from cass.losses import chamfer_distance, pose_loss, quaternion_to_matrix
+from cass.losses import chamfer_distance, pose_loss, quaternion_to_matrix, rotation_loss
 from cass.models.batch import KEYS_PREDICT, KEYS_SHAPES, KEYS_STAGE, check_batch
 from cass.models.config import ModelConfig
 from cass.models.folding import FoldingDecoder
@@ -169,8 +169,9 @@ class CassNet(nn.Module):
         B3 + B rows (only the shapes' with ``no_bm``; 0 with ``no_vae``); ``code_l2``:
         with ``no_bm``, squared L2 distance summed over channels between the RGB-D code
         and the detached 3D code of ``model_points``; ``pose``: mean ADD / ADD-S (m) with
-        ``model_points``; ``rot_err`` (rad; for symmetric rows the angle between the y
-        axes) and ``trans_err`` (m) diagnostics.
+        ``model_points``, plus ``rot_weight * rot`` (``rot``: :func:`rotation_loss`);
+        ``rot_err`` (rad; for symmetric rows the angle between the y axes) and
+        ``trans_err`` (m) diagnostics.
 
         Args:
             batch: see :mod:`cass.models.batch`. Stage 1 needs the RGB-D half ``rgb,
@@ -224,6 +225,10 @@ class CassNet(nn.Module):
             lp = pose_loss(
                 batch["model_points"], pose.R, pose.t, batch["R"], batch["t"], batch["symmetric"]
             ).mean()
+            if cfg.rot_weight > 0:
+                lrot = rotation_loss(pose.R, batch["R"], batch["symmetric"]).mean()
+                lp = lp + cfg.rot_weight * lrot
+                out["rot"] = lrot.detach()
             loss = loss + (cfg.pose_weight if stage == 3 else 1.0) * lp
             out["pose"] = lp.detach()
             out.update(_pose_errors(pose, batch))

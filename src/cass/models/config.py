@@ -67,6 +67,13 @@ class ModelConfig:
             0, whose unit-variance samples drown the code early on (same experiment at
             beta 1e-6: 3.4e-4 m^2 with 0 instead of 2.0e-4).
         pose_weight: weight of L_pose in the stage-3 sum L_CASS + pose_weight * L_pose.
+        rot_weight: weight of a direct rotation term added to L_pose (our addition; 0 gives
+            the paper's loss): squared Frobenius distance of the rotation matrices, or of
+            the y axes for symmetric rows (:func:`cass.losses.rotation_loss`). ADD alone
+            has local minima at flipped poses: on frozen stage-1 features of the ``cpu``
+            preset, a pose head trained on ADD alone stayed at a 137 degree median error
+            in one of two trials (6D output), and reached 16 degrees with this term at 0.05
+            where ADD alone gave 32 (quaternion output, 3,000 steps at batch 32).
         code_weight: weight of the L2 code loss that replaces batch mixing with ``no_bm``.
         no_cass: Table 3 "w/o CASS": the pose head sees [F_pho, F_geo] only (2N).
         no_dm: "w/o DM": F_geo from a separate PointNet, not the VAE's shared encoder.
@@ -91,6 +98,7 @@ class ModelConfig:
     kl_weight: float = 1e-6
     logvar_init: float = -4.0
     pose_weight: float = 1.0
+    rot_weight: float = 0.05
     code_weight: float = 1.0
     no_cass: bool = False
     no_dm: bool = False
@@ -124,7 +132,7 @@ class ModelConfig:
             raise InputError(
                 f"model config key 'pool': expected one of {list(POOLS)}, got {self.pool!r}"
             )
-        for name in ("kl_weight", "pose_weight", "code_weight"):
+        for name in ("kl_weight", "pose_weight", "rot_weight", "code_weight"):
             if getattr(self, name) < 0:
                 raise InputError(f"model config key {name!r}: expected >= 0")
 

@@ -55,6 +55,7 @@ class OptimConfig:
     decay_every: int = 40000  # iterations; the learning rate is multiplied by decay_gamma
     decay_gamma: float = 0.1
     grad_clip: float = 0.0  # 0: off
+    stage3_lr_scale: float = 0.1  # stage 3 fine-tunes at lr * this (1.0 degraded shapes)
 
 
 @dataclass

@@ -184,8 +184,9 @@ class _Run:
 def _stage_optimizer(net, cfg: TrainConfig, stage: int):
     params = [p for m in net.stage_modules(stage) for p in m.parameters() if p.requires_grad]
     o = cfg.optim
+    lr = o.lr * (o.stage3_lr_scale if stage == 3 else 1.0)
     optimizer = torch.optim.Adam(
-        params, lr=o.lr, betas=(o.beta1, o.beta2), weight_decay=o.weight_decay
+        params, lr=lr, betas=(o.beta1, o.beta2), weight_decay=o.weight_decay
     )
     scheduler = torch.optim.lr_scheduler.StepLR(
         optimizer, step_size=max(o.decay_every, 1), gamma=o.decay_gamma
