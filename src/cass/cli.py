@@ -14,7 +14,7 @@ import sys
 from cass import __version__
 from cass.errors import InputError
 
-COMMANDS = ("generate", "shapes", "show", "evaluate", "train")
+COMMANDS = ("demo", "predict", "infer", "generate", "shapes", "show", "evaluate", "train")
 
 
 def build_parser() -> argparse.ArgumentParser:

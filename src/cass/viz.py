@@ -178,3 +178,11 @@ def frame_panel(record) -> np.ndarray:
         ]
     )
     return np.vstack([top, bottom])
+
+
+def write_rgb_png(path, rgb: np.ndarray) -> None:
+    """Write an ``(H, W, 3)`` uint8 RGB image as a PNG, atomically."""
+    from cass.atomic import atomic_write_bytes
+    from cass.datasets.encoding import encode_png
+
+    atomic_write_bytes(path, encode_png(np.ascontiguousarray(rgb[..., ::-1])))

@@ -1,0 +1,96 @@
+"""Inference latency on CPU (and CUDA when present): segmentation, the network per object
+and per frame, ICP, and frames/s end to end.
+
+    python benchmarks/bench_infer.py [--checkpoint MODEL] [--segmenter CKPT] [--frames 20]
+        [--objects 5] [--threads 2] [--device cpu]
+
+Frames are generated on the fly (test split, unseen instances) with exactly ``--objects``
+annotated objects each where the scene allows it. Per frame: the builtin segmenter on the
+full 640x480 frame, then the estimator on the ground-truth masks of the frame's objects
+(so every frame has the same object count), then ICP. Medians over ``--frames`` frames
+after 2 warm-up frames. "per object (batch 1)" runs each object alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import tempfile
+import time
+
+import torch
+
+from cass.datasets.generate import GenerateConfig, generate
+from cass.datasets.reader import NocsDataset
+from cass.inference.estimator import Estimator
+from cass.inference.segmenters import BuiltinFrameSegmenter, GtSegmenter
+
+
+def _ms(fn, *args, **kwargs) -> float:
+    """Milliseconds of one call ``fn(*args, **kwargs)``."""
+    t0 = time.perf_counter()
+    fn(*args, **kwargs)
+    return (time.perf_counter() - t0) * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--checkpoint", help="model.pt (default: bundled)")
+    ap.add_argument("--segmenter", help="segmenter checkpoint (default: bundled)")
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--objects", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    est = Estimator.from_checkpoint(args.checkpoint, device=args.device)
+    seg = BuiltinFrameSegmenter(args.segmenter, device=args.device)
+    gt = GtSegmenter()
+    with tempfile.TemporaryDirectory() as tmp:
+        generate(
+            GenerateConfig(out=tmp, split="test", frames=4 * (args.frames + 2), seed=7),
+            workers=1,
+            progress=False,
+        )
+        ds = NocsDataset(tmp, "test")
+        records = [r for r in ds if len(r.class_ids) >= args.objects][: args.frames + 2]
+    if len(records) < 3:
+        raise SystemExit(f"too few generated frames with {args.objects} objects")
+    rows = {k: [] for k in ("segment", "estimate", "icp", "single", "total")}
+    for i, rec in enumerate(records):
+        dets = gt(rec)[: args.objects]
+        img = (rec.color, rec.depth, rec.intrinsics.K)
+        t_seg = _ms(seg, rec)
+        t_est = _ms(est.predict, *img, detections=dets)
+        t_icp = _ms(est.predict, *img, detections=dets, refine="icp")
+        singles = [_ms(est.predict, *img, detections=[d]) for d in dets]
+        if i < 2:
+            continue  # warm-up
+        rows["segment"].append(t_seg)
+        rows["estimate"].append(t_est)
+        rows["icp"].append(t_icp - t_est)
+        rows["single"].append(statistics.median(singles))
+        rows["total"].append(t_seg + t_est)
+    med = {k: statistics.median(v) for k, v in rows.items()}
+    n = args.objects
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {args.threads} threads, "
+        f"device {args.device}, torch {torch.__version__}; {len(rows['total'])} frames of "
+        f"{n} objects (640x480)"
+    )
+    print("| step | median |")
+    print("|---|---:|")
+    print(f"| builtin segmenter, per frame | {med['segment']:.1f} ms |")
+    print(f"| estimator, {n} objects batched, per frame | {med['estimate']:.1f} ms |")
+    print(f"| estimator, per object (batched) | {med['estimate'] / n:.1f} ms |")
+    print(f"| estimator, per object (batch 1) | {med['single']:.1f} ms |")
+    print(f"| ICP refinement, per object | {med['icp'] / n:.1f} ms |")
+    print(
+        f"| segment + estimate, per frame | {med['total']:.1f} ms ({1e3 / med['total']:.1f} "
+        "frames/s) |"
+    )
+
+
+if __name__ == "__main__":
+    main()

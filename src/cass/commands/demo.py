@@ -1,0 +1,50 @@
+"""``cass demo``: the bundled model on a few fresh test scenes of unseen instances."""
+
+from __future__ import annotations
+
+from cass.inference.estimator import REFINE_MODES
+
+DESCRIPTION = """\
+Generate a few test frames (instances never seen in training), run the bundled model with
+the builtin segmenter and with ground-truth masks, print each object's errors and the
+NOCS metrics table, and write overlay images (projected 3D boxes, axes, labels)."""
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="the bundled model on fresh test scenes: errors, metrics, overlays",
+        description=DESCRIPTION,
+    )
+    p.add_argument("--out", default="outputs/demo", metavar="DIR", help="default outputs/demo")
+    p.add_argument("--frames", type=int, default=4, metavar="N", help="test frames (default 4)")
+    p.add_argument("--seed", type=int, default=2026, help="scene seed (default 2026)")
+    p.add_argument("--checkpoint", metavar="MODEL", help="model.pt (default: the bundled one)")
+    p.add_argument(
+        "--segmenters",
+        default="builtin,gt",
+        metavar="LIST",
+        help="comma-separated: builtin, builtin:CKPT, gt (default builtin,gt)",
+    )
+    p.add_argument("--refine", choices=REFINE_MODES, default="none")
+    p.add_argument("--device", default="auto")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from cass.errors import InputError
+    from cass.inference.demo import format_object_errors, run_demo
+
+    if args.frames < 1:
+        raise InputError(f"--frames {args.frames}: expected at least 1")
+    specs = tuple(s for s in args.segmenters.split(",") if s)
+    runs = run_demo(
+        args.out, args.frames, args.seed, args.checkpoint, specs, args.refine, args.device
+    )
+    for name, run_ in runs.items():
+        print(f"\n## segmenter: {name}\n")
+        print(format_object_errors(run_["objects"]))
+        print()
+        print(run_["report"].markdown(), end="")
+        print(f"\noverlays: {', '.join(str(p) for p in run_['overlays'])}")
+    return 0

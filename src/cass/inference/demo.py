@@ -1,0 +1,133 @@
+"""The demo: the bundled model on freshly generated test scenes of unseen instances.
+
+:func:`run_demo` generates a few frames of the ``test`` split (instances never seen in
+training), runs the estimator with the builtin segmenter and with ground-truth masks,
+and returns per-object errors, the NOCS metrics table and the overlay images' paths.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cass.evaluation.io import FrameResult, load_results
+
+__all__ = ["run_demo", "object_errors", "format_object_errors"]
+
+
+def object_errors(frame: FrameResult) -> list[dict]:
+    """Each ground-truth object's best same-class prediction (by 3D IoU) and its errors.
+
+    Returns:
+        One row per ground truth: ``category``, ``iou`` (legacy IoU with the symmetry
+        rule, 0 if no prediction), ``rot_deg``, ``trans_cm`` (NaN when unmatched), and
+        ``size_err_cm``, the largest extent error.
+    """
+    from cass.categories import by_id, is_symmetric
+    from cass.evaluation.iou import symmetric_box_iou
+    from cass.evaluation.pose_error import pose_errors
+
+    rows = []
+    for g, cid in enumerate(frame.gt_class_ids):
+        sym = is_symmetric(int(cid), bool(frame.gt_handle_visible[g]))
+        row = {
+            "category": by_id(int(cid)).name,
+            "iou": 0.0,
+            "rot_deg": np.nan,
+            "trans_cm": np.nan,
+            "size_err_cm": np.nan,
+        }
+        cand = np.flatnonzero(frame.pred_class_ids == cid)
+        if len(cand):
+            k = len(cand)
+            ious = symmetric_box_iou(
+                frame.pred_RTs[cand],
+                frame.pred_scales[cand],
+                np.repeat(frame.gt_RTs[g : g + 1], k, 0),
+                np.repeat(frame.gt_scales[g : g + 1], k, 0),
+                np.full(k, sym),
+            )
+            best = cand[int(np.argmax(ious))]
+            err = pose_errors(
+                frame.pred_RTs[best : best + 1], frame.gt_RTs[g : g + 1], np.array([sym])
+            )
+            gs = frame.gt_scales[g] * np.cbrt(np.linalg.det(frame.gt_RTs[g, :3, :3]))
+            row.update(
+                iou=float(ious.max()),
+                rot_deg=float(err[0, 0]),
+                trans_cm=float(err[0, 1]),
+                size_err_cm=float(np.abs(frame.pred_scales[best] - gs).max() * 100),
+            )
+        rows.append(row)
+    return rows
+
+
+def format_object_errors(named_rows: list[tuple[str, list[dict]]]) -> str:
+    """A plain-text table of :func:`object_errors` rows, one block per frame."""
+    lines = [
+        f"{'frame':18s} {'object':8s} {'IoU3D':>6s} {'rot(deg)':>9s} {'t(cm)':>7s} {'size(cm)':>9s}"
+    ]
+    for name, rows in named_rows:
+        for r in rows:
+            lines.append(
+                f"{name:18s} {r['category']:8s} {r['iou'] * 100:6.1f} {r['rot_deg']:9.1f} "
+                f"{r['trans_cm']:7.2f} {r['size_err_cm']:9.2f}"
+            )
+    return "\n".join(lines)
+
+
+def run_demo(
+    out_dir: str | Path = "outputs/demo",
+    frames: int = 4,
+    seed: int = 2026,
+    checkpoint: str | None = None,
+    segmenters: tuple[str, ...] = ("builtin", "gt"),
+    refine: str = "none",
+    device: str = "auto",
+    progress: bool = True,
+) -> dict:
+    """Generate ``frames`` test frames and run the model on them with each segmenter.
+
+    Returns:
+        ``{segmenter: {"report": EvaluationReport, "objects": [(frame, rows)],
+        "overlays": [paths], "summary": infer summary}}``.
+    """
+    from cass.datasets.generate import GenerateConfig, generate
+    from cass.evaluation.evaluator import evaluate
+    from cass.inference.estimator import Estimator
+    from cass.inference.run_split import infer_split
+    from cass.inference.segmenters import make_segmenter
+
+    out = Path(out_dir)
+    data = out / "data"
+    config = GenerateConfig(
+        out=str(data), split="test", frames=frames, seed=seed, frames_per_scene=1
+    )
+    generate(config, progress=progress)
+    estimator = Estimator.from_checkpoint(checkpoint, device=device)
+    runs = {}
+    for spec in segmenters:
+        name = spec.split(":")[0]
+        folder = out / name
+        summary = infer_split(
+            estimator,
+            data,
+            "test",
+            make_segmenter(spec, str(estimator.device)),
+            folder,
+            refine=refine,
+            overlays=frames,
+            progress=progress,
+        )
+        results = list(load_results(folder / "results"))
+        report = evaluate(results)
+        report.write(folder / "report")
+        named = [(Path(r.source).stem.replace("results_", ""), object_errors(r)) for r in results]
+        runs[name] = {
+            "report": report,
+            "objects": named,
+            "overlays": sorted((folder / "overlays").glob("*.png")),
+            "summary": summary,
+        }
+    return runs

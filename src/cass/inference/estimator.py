@@ -1,0 +1,244 @@
+"""The :class:`Estimator`: one RGB-D frame and its detections -> 6D pose, size and shape.
+
+Pipeline per frame: validate the inputs; segment (or take given detections); build each
+object's crop and observed points exactly as in training; run the network on all objects
+of the frame in one batch; centre each reconstruction on its box (the box is the
+reconstruction's axis-aligned extent, paper 3.3, and the pose is moved to the box centre
+so that NOCS-style ``[R|t]`` with ``+-size/2`` describes the box); optionally refine with
+ICP against the observed points.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cass.categories import resolve
+from cass.datasets.item import InputSpec
+from cass.errors import InputError
+from cass.inference.inputs import (
+    check_depth_units,
+    check_frame,
+    depth_mm_of,
+    object_input,
+    resolve_intrinsics,
+)
+from cass.inference.records import Detection, ObjectEstimate
+
+__all__ = ["Estimator", "center_on_box", "REFINE_MODES", "SkippedObjectWarning"]
+
+REFINE_MODES = ("none", "icp", "icp-scale")
+KEYS = ("rgb", "choose", "points", "class_id")
+
+
+class SkippedObjectWarning(UserWarning):
+    """An object was left out (e.g. too few depth points in its mask)."""
+
+
+def center_on_box(R: np.ndarray, t: np.ndarray, recon: np.ndarray):
+    """Move a pose's origin to the centre of its reconstruction's axis-aligned box.
+
+    Args:
+        R: ``(3, 3)``; t: ``(3,)``; recon: ``(M, 3)`` object-frame cloud.
+
+    Returns:
+        ``(t_box (3,), size (3,), recon_centred (M, 3))`` with ``R @ recon_centred + t_box
+        == R @ recon + t`` for every point.
+    """
+    lo, hi = recon.min(axis=0), recon.max(axis=0)
+    c = (lo + hi) / 2
+    return t + R @ c, hi - lo, recon - c
+
+
+def _device(name: str) -> torch.device:
+    from cass.training.trainer import select_device
+
+    return select_device(name)
+
+
+class Estimator:
+    """A trained CASS network ready for inference.
+
+    Args:
+        net: a :class:`cass.models.CassNet` (moved to ``device`` and put in eval mode).
+        categories: the category names of class ids ``1..K``.
+        spec: crop size and point counts the network was trained with.
+        device: where to run.
+
+    Use :meth:`from_checkpoint` to load one; :meth:`predict` on a frame.
+    """
+
+    def __init__(self, net, categories: Sequence[str], spec: InputSpec, device="cpu"):
+        self.device = torch.device(device)
+        self.net = net.to(self.device).eval()
+        self.categories = list(categories)
+        self.spec = spec
+        self.source = "<in memory>"
+
+    @classmethod
+    def from_checkpoint(
+        cls, path: str | Path | None = None, device: str = "auto", categories=None
+    ) -> Estimator:
+        """Load ``model.pt`` / ``checkpoint.pt`` of ``cass train`` (default: the bundled model).
+
+        Args:
+            path: the checkpoint, or ``None`` for :func:`cass.pretrained.model_path`.
+            device: ``auto`` (CUDA when available), ``cpu``, ``cuda``, ``cuda:1`` ...
+            categories: if given, the categories the caller expects; a checkpoint made for
+                others is refused.
+
+        Raises:
+            InputError: missing or foreign file, or other categories than asked.
+        """
+        from cass.models import CassNet, ModelConfig
+        from cass.training.checkpoint import load_checkpoint
+
+        if path is None:
+            from cass.pretrained import model_path
+
+            path = model_path()
+        ckpt = load_checkpoint(path)
+        for key in ("model", "model_config", "categories", "config"):
+            if key not in ckpt:
+                raise InputError(f"checkpoint {path}: no {key!r} entry (not a cass model)")
+        cats = list(ckpt["categories"])
+        if categories is not None:
+            asked = [c.name for c in resolve(categories)]
+            if asked != cats:
+                raise InputError(f"checkpoint {path} was made for categories {cats}, not {asked}")
+        try:
+            mcfg = ModelConfig.from_dict(ckpt["model_config"])
+            net = CassNet(mcfg)
+            net.load_state_dict(ckpt["model"])
+        except (InputError, RuntimeError, TypeError) as exc:
+            raise InputError(
+                f"checkpoint {path}: weights do not fit its model config ({exc})"
+            ) from None
+        if mcfg.num_classes != len(cats):
+            raise InputError(
+                f"checkpoint {path}: {mcfg.num_classes} classes in the model, {len(cats)} "
+                "categories listed"
+            )
+        data = ckpt["config"].get("data", {})
+        spec = InputSpec(
+            crop_size=int(data.get("crop_size", 128)),
+            n_points=mcfg.n_obs_points,
+            n_model_points=mcfg.n_points,
+        )
+        est = cls(net, cats, spec, _device(device))
+        est.source = str(path)
+        return est
+
+    def predict(
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        intrinsics,
+        detections: Sequence[Detection] | None = None,
+        segmenter: Callable[[np.ndarray, np.ndarray], list[Detection]] | None = None,
+        refine: str = "none",
+        seed: int = 0,
+    ) -> list[ObjectEstimate]:
+        """Estimate every detected object of one frame.
+
+        Args:
+            rgb: ``(H, W, 3)`` uint8 RGB.
+            depth: ``(H, W)`` depth in metres (0 or NaN = missing), registered to ``rgb``.
+            intrinsics: ``"camera"``, ``"real"``, ``"fx,fy,cx,cy"``, a ``(3, 3)`` matrix or
+                an :class:`~cass.geometry.projection.Intrinsics`.
+            detections: the objects' masks and classes; or give ``segmenter``.
+            segmenter: ``(rgb, depth) -> detections``, e.g. a
+                :class:`cass.segmentation.BuiltinSegmenter`.
+            refine: ``"none"``, ``"icp"`` (rotation and translation) or ``"icp-scale"``.
+            seed: seeds the choice of observed points (results are deterministic).
+
+        Returns:
+            One :class:`ObjectEstimate` per usable detection, in the detections' order.
+            A detection with fewer than ``spec.min_points`` depth pixels is skipped with a
+            :class:`SkippedObjectWarning`.
+        """
+        rgb, depth = check_frame(rgb, depth)
+        H, W = depth.shape
+        intr = resolve_intrinsics(intrinsics, W, H)
+        if refine not in REFINE_MODES:
+            raise InputError(f"refine={refine!r}: expected one of {list(REFINE_MODES)}")
+        check_depth_units(depth)
+        if detections is None:
+            if segmenter is None:
+                raise InputError("predict: give detections or a segmenter")
+            detections = segmenter(rgb, depth)
+        dets, items = self._inputs(rgb, depth, intr.K, detections, seed)
+        if not items:
+            return []
+        out = self._run(items)
+        objects = []
+        for j, (det, item) in enumerate(zip(dets, items, strict=True)):
+            R = out["R"][j].astype(np.float64)
+            t_box, size, recon = center_on_box(R, out["t"][j].astype(np.float64), out["recon"][j])
+            obj = ObjectEstimate(
+                class_id=det.class_id,
+                score=float(det.score),
+                R=R,
+                t=t_box,
+                size=size.astype(np.float64),
+                recon=recon.astype(np.float32),
+                mask=det.mask,
+                n_points=int(item["n_valid"]),
+            )
+            if refine != "none":
+                obj = _refined(obj, item["points"].numpy(), scale=refine == "icp-scale")
+            objects.append(obj)
+        return objects
+
+    def _inputs(self, rgb, depth, K, detections, seed):
+        depth_mm = depth_mm_of(depth)
+        H, W = depth.shape
+        dets, items = [], []
+        for i, det in enumerate(detections):
+            mask = np.asarray(det.mask, dtype=bool)
+            if mask.shape != (H, W):
+                raise InputError(
+                    f"detection {i}: mask is {mask.shape[1]}x{mask.shape[0]}, the frame {W}x{H}"
+                )
+            if not 1 <= det.class_id <= len(self.categories):
+                raise InputError(
+                    f"detection {i}: class id {det.class_id} is not among the model's "
+                    f"1..{len(self.categories)} ({', '.join(self.categories)})"
+                )
+            item = object_input(rgb, depth_mm, mask, K, det.class_id, self.spec, seed + i)
+            if item is None:
+                n = int(np.count_nonzero(mask & (depth_mm > 0)))
+                warnings.warn(
+                    f"detection {i} ({det.category}, score {det.score:.2f}): {n} depth "
+                    f"points in its mask, fewer than {self.spec.min_points}; skipped",
+                    SkippedObjectWarning,
+                    stacklevel=3,
+                )
+                continue
+            dets.append(Detection(det.class_id, det.score, mask, det.instance_id))
+            items.append(item)
+        return dets, items
+
+    @torch.no_grad()
+    def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
+        batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
+        out = self.net.predict(batch)
+        return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon")}
+
+
+def _refined(obj: ObjectEstimate, observed: np.ndarray, scale: bool) -> ObjectEstimate:
+    from cass.inference.icp import refine_pose
+
+    res = refine_pose(obj.recon, obj.R, obj.t, observed, scale=scale)
+    if not res.changed:
+        return obj
+    obj.R, obj.t = res.R, res.t
+    obj.scale = float(res.scale)
+    obj.size = obj.size * res.scale
+    obj.recon = (obj.recon * res.scale).astype(np.float32)
+    obj.refined = True
+    return obj

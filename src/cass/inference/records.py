@@ -1,0 +1,128 @@
+"""What inference returns: detections (2D) and estimated objects (6D pose, size, shape).
+
+A :class:`Detection` is a segmenter's output for one object; an :class:`ObjectEstimate` is
+the :class:`~cass.inference.estimator.Estimator`'s for one detection. Poses map canonical
+(object) coordinates to the camera frame, ``x_cam = R @ x_obj + t``, in metres, with the
+NOCS object frame (y up, box centred on the origin, see :mod:`cass.categories`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cass.categories import by_id
+from cass.datasets.crops import tight_box
+from cass.geometry.boxes import box_corners
+
+__all__ = ["Detection", "ObjectEstimate", "mask_bbox"]
+
+
+def mask_bbox(mask: np.ndarray) -> np.ndarray:
+    """``(4,)`` int64 ``(y1, x1, y2, x2)`` of a non-empty mask, exclusive ends (NOCS ``rois``
+    keep inclusive ends; :class:`Detection` stores exclusive ones)."""
+    if not mask.any():
+        return np.zeros(4, np.int64)
+    return tight_box(mask)
+
+
+@dataclass
+class Detection:
+    """One segmented object.
+
+    Attributes:
+        class_id: NOCS class id (1..6).
+        score: confidence in [0, 1].
+        mask: ``(H, W)`` bool, the object's pixels.
+        instance_id: the object's id where the source has one (ground truth), else -1.
+    """
+
+    class_id: int
+    score: float
+    mask: np.ndarray
+    instance_id: int = -1
+
+    @property
+    def category(self) -> str:
+        return by_id(self.class_id).name
+
+    @property
+    def bbox(self) -> np.ndarray:
+        """``(4,)`` ``(y1, x1, y2, x2)``, exclusive ends."""
+        return mask_bbox(self.mask)
+
+
+@dataclass
+class ObjectEstimate:
+    """One object's estimated pose, size and shape.
+
+    Attributes:
+        class_id: NOCS class id.
+        score: the detection's score.
+        R: ``(3, 3)`` rotation, camera <- object.
+        t: ``(3,)`` translation, metres: the centre of the object's box.
+        size: ``(3,)`` metric box extents (the reconstruction's axis-aligned box).
+        recon: ``(M, 3)`` reconstructed cloud in the object frame, metres, centred on its box.
+        mask: ``(H, W)`` bool, the mask the estimate came from.
+        n_points: observed depth points inside the mask.
+        refined: whether ICP refinement changed the pose.
+        scale: the scale ICP applied to ``size`` and ``recon`` (1 without refinement).
+    """
+
+    class_id: int
+    score: float
+    R: np.ndarray
+    t: np.ndarray
+    size: np.ndarray
+    recon: np.ndarray
+    mask: np.ndarray
+    n_points: int
+    refined: bool = False
+    scale: float = 1.0
+
+    @property
+    def category(self) -> str:
+        return by_id(self.class_id).name
+
+    @property
+    def pose(self) -> np.ndarray:
+        """``(4, 4)`` ``[R | t]`` (metric extents, so no scale), as in NOCS result files."""
+        T = np.eye(4)
+        T[:3, :3] = self.R
+        T[:3, 3] = self.t
+        return T
+
+    @property
+    def corners(self) -> np.ndarray:
+        """``(8, 3)`` the box corners in the camera frame, metres (corner order of
+        :func:`cass.geometry.boxes.box_corners`)."""
+        return box_corners(self.size) @ self.R.T + self.t
+
+    @property
+    def recon_camera(self) -> np.ndarray:
+        """``(M, 3)`` the reconstruction placed in the camera frame, metres."""
+        return self.recon @ self.R.T + self.t
+
+    @property
+    def bbox(self) -> np.ndarray:
+        return mask_bbox(self.mask)
+
+    def to_json(self) -> dict:
+        """A JSON-ready dict (no mask or cloud; those go to image and PLY files)."""
+        from cass.geometry.rotations import matrix_to_quaternion
+
+        return {
+            "category": self.category,
+            "class_id": int(self.class_id),
+            "score": round(float(self.score), 6),
+            "R": np.round(self.R, 7).tolist(),
+            "t": np.round(self.t, 6).tolist(),
+            "quaternion_wxyz": np.round(matrix_to_quaternion(self.R), 7).tolist(),
+            "size": np.round(self.size, 6).tolist(),
+            "corners": np.round(self.corners, 6).tolist(),
+            "bbox_yxyx": self.bbox.tolist(),
+            "n_points": int(self.n_points),
+            "refined": bool(self.refined),
+            "scale": round(float(self.scale), 6),
+        }

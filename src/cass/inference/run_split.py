@@ -1,0 +1,123 @@
+"""Inference over a split of a NOCS-format tree: one NOCS result pickle per frame.
+
+The pickles hold the frame's ground truth (``gt_*``, with ``gt_clouds`` when the model
+clouds are available) next to the predictions (``pred_*`` and ``pred_clouds``), so that
+``cass evaluate`` scores the folder directly. Interrupted runs resume: a frame whose
+pickle exists (pickles are written atomically) is not redone.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from cass.atomic import atomic_write_text
+from cass.datasets.model_points import ModelPointSource
+from cass.datasets.reader import NocsDataset
+from cass.errors import InputError
+
+__all__ = ["infer_split", "result_name"]
+
+
+def result_name(frame_name: str) -> str:
+    """``"<split>/<scene>/<frame>"`` -> ``results_<split>_<scene>_<frame>.pkl``."""
+    split, scene, frame = frame_name.split("/")[-3:]
+    return f"results_{split}_{scene}_{frame}.pkl"
+
+
+def _gt_clouds(models: ModelPointSource, record) -> list | None:
+    try:
+        return [models.metric_points(record, i) for i in range(len(record.class_ids))]
+    except InputError as exc:
+        warnings.warn(f"{record.name}: no ground-truth clouds, CD not scored ({exc})", stacklevel=3)
+        return None
+
+
+def infer_split(
+    estimator,
+    root: str | Path,
+    split: str,
+    segmenter,
+    out_dir: str | Path,
+    *,
+    refine: str = "none",
+    limit: int | None = None,
+    overlays: int = 0,
+    progress: bool = True,
+) -> dict:
+    """Run ``estimator`` on every frame of ``root/split`` and write result pickles.
+
+    Args:
+        estimator: a :class:`~cass.inference.estimator.Estimator`.
+        root, split: the dataset (see :class:`~cass.datasets.reader.NocsDataset`).
+        segmenter: a frame segmenter (:func:`~cass.inference.segmenters.make_segmenter`).
+        out_dir: where ``results/*.pkl``, ``overlays/*.png`` and ``summary.json`` go.
+        refine: ``none``, ``icp`` or ``icp-scale``.
+        limit: the first ``limit`` frames only.
+        overlays: write overlay images of the first ``overlays`` frames.
+
+    Returns:
+        The summary: frames done / skipped / reused and median times in ms.
+    """
+    from tqdm import tqdm
+
+    from cass.evaluation.io import save_result
+    from cass.inference.outputs import draw_overlay, nocs_result
+    from cass.viz import write_rgb_png
+
+    dataset = NocsDataset(root, split)
+    if len(dataset) == 0:
+        raise InputError(f"{root}/{split}: no complete frames")
+    out = Path(out_dir)
+    results = out / "results"
+    results.mkdir(parents=True, exist_ok=True)
+    models = ModelPointSource(root, split, dataset.kind)
+    n = len(dataset) if limit is None else min(int(limit), len(dataset))
+    seg_ms, est_ms, reused, objects_total = [], [], 0, 0
+    for index in tqdm(range(n), desc=f"infer {split}", unit="frame", disable=not progress):
+        ref = dataset.frames[index]
+        name = f"{split}/{ref.scene}/{ref.frame}"
+        path = results / result_name(name)
+        if path.is_file() and index >= overlays:
+            reused += 1
+            continue
+        record = dataset.load(ref)
+        t0 = time.perf_counter()
+        detections = segmenter(record)
+        t1 = time.perf_counter()
+        objects = estimator.predict(
+            record.color, record.depth, record.intrinsics, detections=detections, refine=refine
+        )
+        t2 = time.perf_counter()
+        seg_ms.append((t1 - t0) * 1e3)
+        est_ms.append((t2 - t1) * 1e3)
+        objects_total += len(objects)
+        result = nocs_result(objects, name, gt=record.gt_dict())
+        result["pred_clouds"] = [o.recon.astype(np.float64) for o in objects]
+        clouds = _gt_clouds(models, record)
+        if clouds is not None:
+            result["gt_clouds"] = clouds
+        save_result(path, result)
+        if index < overlays:
+            image = draw_overlay(record.color, record.intrinsics.K, objects)
+            (out / "overlays").mkdir(exist_ok=True)
+            write_rgb_png(out / "overlays" / f"{ref.scene}_{ref.frame}.png", image)
+    summary = {
+        "data": str(root),
+        "split": split,
+        "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
+        "refine": refine,
+        "checkpoint": estimator.source,
+        "frames": n,
+        "frames_run": len(seg_ms),
+        "frames_reused": reused,
+        "objects": objects_total,
+        "median_segment_ms": float(np.median(seg_ms)) if seg_ms else None,
+        "median_estimate_ms": float(np.median(est_ms)) if est_ms else None,
+    }
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary

@@ -1,0 +1,163 @@
+"""Where object masks come from, behind one interface.
+
+A *frame segmenter* maps a :class:`~cass.datasets.record.FrameRecord` (a frame of a
+NOCS-format split) to :class:`~cass.inference.records.Detection` objects:
+
+- ``gt``: the frame's ground-truth masks and classes (score 1), the protocol of the
+  "with ground-truth masks" tables;
+- ``precomputed:PATH``: Mask R-CNN results saved per frame in the SPD format (``class_ids``,
+  ``rois``, ``scores``, ``masks (H, W, N)``) or the DualPoseNet format (``pred_class_ids``,
+  ``pred_bboxes``, ``pred_scores``, ``pred_masks``), found as
+  ``results_<split>_<scene>_<frame>.pkl`` (split without ``camera_`` / ``real_``, as SPD
+  names them, or in full) in ``PATH`` or ``PATH/<split>``: the REAL275 protocol of
+  CASS and SPD;
+- ``builtin[:CHECKPOINT]``: our own :class:`cass.segmentation.BuiltinSegmenter` (the
+  bundled one by default), which needs only RGB-D and so also runs on a user's images.
+"""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from cass.errors import InputError
+from cass.inference.records import Detection
+
+__all__ = [
+    "GtSegmenter",
+    "PrecomputedSegmenter",
+    "BuiltinFrameSegmenter",
+    "make_segmenter",
+    "detections_from_pickle",
+]
+
+SPD_KEYS = ("class_ids", "scores", "masks")
+DUALPOSENET_KEYS = ("pred_class_ids", "pred_scores", "pred_masks")
+
+
+class GtSegmenter:
+    """Ground-truth masks of a frame (annotated instances only), score 1."""
+
+    name = "gt"
+
+    def __call__(self, record) -> list[Detection]:
+        return [
+            Detection(int(c), 1.0, record.instance_mask(i), int(record.instance_ids[i]))
+            for i, c in enumerate(record.class_ids)
+        ]
+
+
+def detections_from_pickle(data: dict, source: str, shape: tuple[int, int]) -> list[Detection]:
+    """Detections from one SPD- or DualPoseNet-style Mask R-CNN result dict.
+
+    Args:
+        data: the unpickled dict.
+        source: its file name, for messages.
+        shape: ``(H, W)`` of the frame.
+
+    Raises:
+        InputError: neither format, or arrays of inconsistent sizes.
+    """
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: expected a dict, got {type(data).__name__}")
+    if all(k in data for k in SPD_KEYS):
+        keys = SPD_KEYS
+    elif all(k in data for k in DUALPOSENET_KEYS):
+        keys = DUALPOSENET_KEYS
+    else:
+        raise InputError(
+            f"{source}: neither SPD ({', '.join(SPD_KEYS)}) nor DualPoseNet "
+            f"({', '.join(DUALPOSENET_KEYS)}) Mask R-CNN keys; it has {sorted(data)}"
+        )
+    cls = np.asarray(data[keys[0]]).reshape(-1).astype(int)
+    scores = np.asarray(data[keys[1]], dtype=np.float64).reshape(-1)
+    masks = np.asarray(data[keys[2]])
+    n = len(cls)
+    if n == 0:
+        return []
+    if masks.ndim == 2 and n == 1:
+        masks = masks[:, :, None]
+    if masks.shape != (*shape, n) or len(scores) != n:
+        raise InputError(
+            f"{source}: {n} class ids, {len(scores)} scores and masks of shape "
+            f"{masks.shape}; expected masks (H, W, N) = {(*shape, n)}"
+        )
+    return [Detection(int(cls[i]), float(scores[i]), masks[:, :, i].astype(bool)) for i in range(n)]
+
+
+class PrecomputedSegmenter:
+    """Mask R-CNN results from per-frame pickles (SPD or DualPoseNet format).
+
+    Args:
+        folder: the results folder.
+
+    Raises:
+        InputError: ``folder`` is not a directory (a missing frame fails when it is asked).
+    """
+
+    name = "precomputed"
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise InputError(f"precomputed segmentation {self.folder}: not a directory")
+
+    def path_for(self, frame_name: str) -> Path:
+        """The pickle of frame ``"<split>/<scene>/<frame>"``; InputError if none exists."""
+        split, scene, frame = frame_name.split("/")[-3:]
+        short = split.split("_")[-1]
+        names = [f"results_{s}_{scene}_{frame}.pkl" for s in dict.fromkeys((short, split))]
+        tried = []
+        for folder in (self.folder, self.folder / split):
+            for name in names:
+                p = folder / name
+                if p.is_file():
+                    return p
+                tried.append(str(p))
+        raise InputError(
+            f"precomputed segmentation: no result for frame {frame_name} (tried {', '.join(tried)})"
+        )
+
+    def __call__(self, record) -> list[Detection]:
+        path = self.path_for(record.name)
+        try:
+            with open(path, "rb") as f:
+                data = pickle.load(f)
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
+            raise InputError(f"{path}: not a readable pickle ({exc})") from None
+        return detections_from_pickle(data, str(path), record.depth.shape)
+
+
+class BuiltinFrameSegmenter:
+    """The builtin segmenter on a frame record (see :class:`cass.segmentation.BuiltinSegmenter`)."""
+
+    name = "builtin"
+
+    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu"):
+        from cass.segmentation import BuiltinSegmenter
+
+        if checkpoint is None:
+            from cass.pretrained import segmenter_path
+
+            checkpoint = segmenter_path()
+        self.segmenter = BuiltinSegmenter.from_checkpoint(checkpoint, device=device)
+
+    def __call__(self, record) -> list[Detection]:
+        return self.segmenter(record.color, record.depth)
+
+
+def make_segmenter(spec: str, device: str = "cpu"):
+    """A frame segmenter from ``gt``, ``builtin[:CHECKPOINT]`` or ``precomputed:PATH``."""
+    kind, _, arg = spec.partition(":")
+    if kind == "gt" and not arg:
+        return GtSegmenter()
+    if kind == "builtin":
+        return BuiltinFrameSegmenter(arg or None, device)
+    if kind == "precomputed" and arg:
+        return PrecomputedSegmenter(arg)
+    raise InputError(
+        f"--segmenter {spec!r}: expected 'gt', 'builtin', 'builtin:CHECKPOINT' or "
+        "'precomputed:PATH'"
+    )

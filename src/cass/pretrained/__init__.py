@@ -1,0 +1,37 @@
+"""The bundled model and segmenter, shipped inside the package.
+
+``cass_cpu.pt`` is the ``cpu`` preset trained on our generated data and ``segmenter.pt``
+the builtin segmenter; README ("The bundled model") gives the commands that made them and
+the metrics they reach.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from cass.errors import InputError
+
+__all__ = ["model_path", "segmenter_path"]
+
+MODEL = "cass_cpu.pt"
+SEGMENTER = "segmenter.pt"
+
+
+def _bundled(name: str) -> Path:
+    path = Path(str(resources.files(__name__) / name))
+    if not path.is_file():
+        raise InputError(
+            f"bundled file {path} is missing (a damaged install?); pass --checkpoint explicitly"
+        )
+    return path
+
+
+def model_path() -> Path:
+    """Path of the bundled CASS checkpoint."""
+    return _bundled(MODEL)
+
+
+def segmenter_path() -> Path:
+    """Path of the bundled builtin-segmenter checkpoint."""
+    return _bundled(SEGMENTER)

@@ -1,0 +1,356 @@
+"""The Estimator, its input checks, the frame segmenters and the inference commands."""
+
+import json
+import pickle
+import warnings
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from cass.datasets.generate import GenerateConfig, generate
+from cass.datasets.instances import InstanceDataset
+from cass.datasets.reader import NocsDataset
+from cass.errors import InputError
+from cass.geometry.projection import Intrinsics
+from cass.inference.estimator import Estimator, SkippedObjectWarning, center_on_box
+from cass.inference.images import read_depth, read_rgb
+from cass.inference.inputs import (
+    DepthUnitWarning,
+    check_depth_units,
+    check_frame,
+    object_input,
+    resolve_intrinsics,
+)
+from cass.inference.records import Detection
+from cass.inference.segmenters import GtSegmenter, PrecomputedSegmenter, make_segmenter
+from cass.models import CassNet, ModelConfig
+from cass.training.checkpoint import save_checkpoint
+
+SMALL = Intrinsics(577.5 / 4, 577.5 / 4, 79.5, 59.5, 160, 120)
+CATEGORIES = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("infer_data")
+    generate(
+        GenerateConfig(out=str(root), split="test", frames=3, seed=3, intrinsics=SMALL),
+        progress=False,
+    )
+    return root
+
+
+def tiny_checkpoint(path, categories=CATEGORIES, crop=32):
+    torch.manual_seed(0)
+    cfg = ModelConfig.preset("tiny")
+    net = CassNet(cfg)
+    save_checkpoint(
+        path,
+        {
+            "model": net.state_dict(),
+            "model_config": cfg.to_dict(),
+            "categories": list(categories),
+            "config": {"data": {"crop_size": crop}},
+        },
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    return tiny_checkpoint(tmp_path_factory.mktemp("model") / "model.pt")
+
+
+def test_center_on_box_keeps_every_camera_point_and_centres_the_box():
+    rng = np.random.default_rng(0)
+    recon = rng.uniform([-0.02, -0.05, 0.0], [0.06, 0.03, 0.04], (200, 3))
+    R = cv2.Rodrigues(np.array([0.3, -1.1, 0.4]))[0]
+    t = np.array([0.1, -0.05, 0.8])
+    t_box, size, centred = center_on_box(R, t, recon)
+    np.testing.assert_allclose(centred @ R.T + t_box, recon @ R.T + t, atol=1e-12)
+    np.testing.assert_allclose(centred.min(0), -centred.max(0), atol=1e-12)
+    np.testing.assert_allclose(size, recon.max(0) - recon.min(0))
+
+
+def test_frame_checks_name_the_problem():
+    rgb = np.zeros((4, 6, 3), np.uint8)
+    with pytest.raises(InputError, match=r"rgb is 6x4 but depth is 5x4"):
+        check_frame(rgb, np.ones((4, 5), np.float32))
+    with pytest.raises(InputError, match="uint8 RGB"):
+        check_frame(rgb.astype(np.float32), np.ones((4, 6)))
+    with pytest.raises(InputError, match="no valid"):
+        check_frame(rgb, np.full((4, 6), np.nan))
+    _, depth = check_frame(rgb, np.array([[np.nan, -1, 2, 0, 1, 1]] * 4))
+    assert depth.dtype == np.float32 and depth.min() == 0.0
+    with pytest.warns(DepthUnitWarning, match=r"median valid depth is 850 m.*--depth-scale"):
+        check_depth_units(np.full((4, 6), 850.0, np.float32))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert check_depth_units(np.full((4, 6), 0.85, np.float32)) == pytest.approx(0.85)
+
+
+def test_intrinsics_from_every_form():
+    K = np.array([[600.0, 0, 320], [0, 610, 240], [0, 0, 1]])
+    assert resolve_intrinsics(K, 640, 480).fy == 610
+    assert resolve_intrinsics("real", 640, 480).fx == pytest.approx(591.0125)
+    assert resolve_intrinsics("500,500,10,20", 30, 40).height == 40
+    with pytest.raises(InputError, match="missing"):
+        resolve_intrinsics(None, 640, 480)
+    with pytest.raises(InputError, match="fx,fy,cx,cy"):
+        resolve_intrinsics("500,500", 640, 480)
+    with pytest.raises(InputError, match="3x3"):
+        resolve_intrinsics(np.eye(2), 640, 480)
+
+
+def test_object_input_is_the_training_item(data):
+    """Inference crops exactly as training did (same crop pixels, same observed points)."""
+    ds = InstanceDataset(data, "test", crop_size=32, cache="off")
+    frames = NocsDataset(data, "test")
+    item = ds[0]
+    frame_name = item["frame"]
+    record = next(r for r in frames if r.name == frame_name)
+    row = int(np.flatnonzero(record.instance_ids == int(item["instance_id"]))[0])
+    mask = record.instance_mask(row)
+    from cass.datasets.item import InputSpec
+    from cass.datasets.window import depth_to_mm
+
+    spec = InputSpec(crop_size=32)
+    mine = object_input(
+        record.color,
+        depth_to_mm(record.depth),
+        mask,
+        record.intrinsics.K,
+        int(record.class_ids[row]),
+        spec,
+    )
+    torch.testing.assert_close(mine["rgb"], item["rgb"])
+    assert mine["bbox"].tolist() == item["bbox"].tolist()
+    a = {tuple(p) for p in np.round(mine["points"].numpy(), 6).tolist()}
+    b = {tuple(p) for p in np.round(item["points"].numpy(), 6).tolist()}
+    assert a == b  # the same observed points (both take all of them, or the same pool)
+    assert (
+        object_input(
+            record.color, depth_to_mm(record.depth), mask & False, record.intrinsics.K, 1, spec
+        )
+        is None
+    )
+
+
+def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
+    est = Estimator.from_checkpoint(model, device="cpu")
+    record = NocsDataset(data, "test")[0]
+    dets = GtSegmenter()(record)
+    empty = np.zeros_like(dets[0].mask)
+    empty[0, 0] = True
+    dets.insert(1, Detection(2, 0.4, empty))
+    with pytest.warns(SkippedObjectWarning, match=r"detection 1 \(bowl.*skipped"):
+        objects = est.predict(record.color, record.depth, record.intrinsics, detections=dets)
+    assert len(objects) == len(dets) - 1
+    for obj, det in zip(objects, [d for i, d in enumerate(dets) if i != 1], strict=True):
+        assert obj.class_id == det.class_id and obj.mask is det.mask
+        np.testing.assert_allclose(obj.R @ obj.R.T, np.eye(3), atol=1e-5)
+        assert obj.recon.shape == (ModelConfig.preset("tiny").n_points, 3)
+        np.testing.assert_allclose(obj.recon.min(0) + obj.recon.max(0), 0, atol=1e-6)
+        np.testing.assert_allclose(obj.size, obj.recon.max(0) - obj.recon.min(0), rtol=1e-5)
+        np.testing.assert_allclose(obj.recon_camera, obj.recon @ obj.R.T + obj.t, rtol=1e-6)
+        assert obj.corners.shape == (8, 3)
+        json.dumps(obj.to_json())
+    again = est.predict(record.color, record.depth, record.intrinsics, detections=dets[:1])
+    np.testing.assert_array_equal(again[0].R, objects[0].R)  # deterministic
+    refined = est.predict(
+        record.color, record.depth, record.intrinsics, detections=dets[:1], refine="icp-scale"
+    )
+    assert refined[0].scale == 1.0 or refined[0].refined
+
+
+def test_estimator_refuses_bad_inputs_and_checkpoints(data, model, tmp_path):
+    est = Estimator.from_checkpoint(model, device="cpu")
+    record = NocsDataset(data, "test")[0]
+    det = GtSegmenter()(record)[0]
+    with pytest.raises(InputError, match="class id 9"):
+        est.predict(record.color, record.depth, "camera", [Detection(9, 1.0, det.mask)])
+    with pytest.raises(InputError, match="mask is 3x2"):
+        est.predict(record.color, record.depth, "camera", [Detection(1, 1.0, np.ones((2, 3)))])
+    with pytest.raises(InputError, match="refine"):
+        est.predict(record.color, record.depth, "camera", [det], refine="magic")
+    with pytest.raises(InputError, match="detections or a segmenter"):
+        est.predict(record.color, record.depth, "camera")
+    other = tiny_checkpoint(tmp_path / "other.pt", ["bottle", "mug"])
+    with pytest.raises(InputError, match=r"made for categories \['bottle', 'mug'\]"):
+        Estimator.from_checkpoint(other, device="cpu", categories="all")
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match="broken.pt"):
+        Estimator.from_checkpoint(broken, device="cpu")
+
+
+def _spd_pickle(record):
+    dets = GtSegmenter()(record)
+    masks = np.stack([d.mask for d in dets], axis=2)
+    return {
+        "class_ids": np.array([d.class_id for d in dets]),
+        "rois": np.stack([d.bbox for d in dets]),
+        "scores": np.linspace(0.9, 0.5, len(dets)),
+        "masks": masks,
+    }
+
+
+def test_precomputed_segmenter_reads_spd_and_dualposenet_pickles(data, tmp_path):
+    record = NocsDataset(data, "test")[0]
+    split, scene, frame = record.name.split("/")
+    spd = _spd_pickle(record)
+    (tmp_path / "spd").mkdir()
+    with open(tmp_path / "spd" / f"results_{split}_{scene}_{frame}.pkl", "wb") as f:
+        pickle.dump(spd, f)
+    dets = PrecomputedSegmenter(tmp_path / "spd")(record)
+    assert [d.class_id for d in dets] == spd["class_ids"].tolist()
+    np.testing.assert_array_equal(dets[0].mask, spd["masks"][:, :, 0])
+    dpn = {
+        "pred_class_ids": spd["class_ids"],
+        "pred_bboxes": spd["rois"],
+        "pred_scores": spd["scores"],
+        "pred_masks": spd["masks"],
+    }
+    (tmp_path / "dpn" / split).mkdir(parents=True)
+    with open(tmp_path / "dpn" / split / f"results_{split}_{scene}_{frame}.pkl", "wb") as f:
+        pickle.dump(dpn, f)
+    again = make_segmenter(f"precomputed:{tmp_path / 'dpn'}")(record)
+    assert [d.score for d in again] == pytest.approx(spd["scores"].tolist())
+    with pytest.raises(InputError, match="no result for frame"):
+        PrecomputedSegmenter(tmp_path / "dpn")(NocsDataset(data, "test")[1])
+    with open(tmp_path / "spd" / f"results_{split}_{scene}_{frame}.pkl", "wb") as f:
+        pickle.dump({"boxes": 1}, f)
+    with pytest.raises(InputError, match="neither SPD"):
+        PrecomputedSegmenter(tmp_path / "spd")(record)
+    with pytest.raises(InputError, match="--segmenter 'mrcnn'"):
+        make_segmenter("mrcnn")
+
+
+def test_image_readers_name_the_file(tmp_path):
+    rgb = np.random.default_rng(0).integers(0, 255, (6, 8, 3), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "c.png"), rgb[..., ::-1])
+    np.testing.assert_array_equal(read_rgb(tmp_path / "c.png"), rgb)
+    depth = np.full((6, 8), 812, np.uint16)
+    cv2.imwrite(str(tmp_path / "d.png"), depth)
+    assert read_depth(tmp_path / "d.png")[0, 0] == pytest.approx(0.812)
+    np.save(tmp_path / "d.npy", np.full((6, 8), 0.5, np.float32))
+    assert read_depth(tmp_path / "d.npy", 1.0)[0, 0] == 0.5
+    cv2.imwrite(str(tmp_path / "d8.png"), depth.astype(np.uint8))
+    with pytest.raises(InputError, match="d8.png: 8-bit"):
+        read_depth(tmp_path / "d8.png")
+    with pytest.raises(InputError, match="nope.png: file not found"):
+        read_rgb(tmp_path / "nope.png")
+    (tmp_path / "bad.png").write_bytes(b"garbage")
+    with pytest.raises(InputError, match="bad.png: not a readable image"):
+        read_rgb(tmp_path / "bad.png")
+
+
+def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
+    from cass.cli import main
+
+    record = NocsDataset(data, "test")[0]
+    split, scene, frame = record.name.split("/")
+    folder = data / split / scene
+    pkl = tmp_path / "mrcnn.pkl"
+    with open(pkl, "wb") as f:
+        pickle.dump(_spd_pickle(record), f)
+    out = tmp_path / "predict"
+    args = [
+        "predict",
+        "--rgb",
+        str(folder / f"{frame}_color.png"),
+        "--depth",
+        str(folder / f"{frame}_depth.png"),
+        "--intrinsics",
+        f"{SMALL.fx},{SMALL.fy},{SMALL.cx},{SMALL.cy}",
+        "--checkpoint",
+        str(model),
+        "--segmenter",
+        f"precomputed:{pkl}",
+        "--device",
+        "cpu",
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0
+    report = json.loads((out / "detections.json").read_text())
+    assert len(report["objects"]) == len(record.class_ids)
+    for name in ("overlay.png", "scene.ply", "masks.png", "results_predict.pkl"):
+        assert (out / name).is_file(), name
+    # wrong-size depth: a clear one-line error, exit code 2
+    small = tmp_path / "small_depth.png"
+    cv2.imwrite(str(small), np.full((10, 10), 800, np.uint16))
+    bad = args.copy()
+    bad[bad.index("--depth") + 1] = str(small)
+    assert main(bad) == 2
+    assert "10x10" in capsys.readouterr().err
+
+    res = tmp_path / "infer"
+    assert (
+        main(
+            [
+                "infer",
+                str(data),
+                "--split",
+                "test",
+                "--checkpoint",
+                str(model),
+                "--device",
+                "cpu",
+                "--out",
+                str(res),
+                "--overlays",
+                "1",
+            ]
+        )
+        == 0
+    )
+    assert len(list((res / "results").glob("results_*.pkl"))) == 3
+    assert len(list((res / "overlays").glob("*.png"))) == 1
+    assert (
+        main(["evaluate", str(res / "results"), "--quiet", "--json", str(tmp_path / "m.json")]) == 0
+    )
+    metrics = json.loads((tmp_path / "m.json").read_text())["metrics"]["mean"]
+    assert 0 <= metrics["IoU25"] <= 100
+    assert (
+        main(
+            [
+                "infer",
+                str(data),
+                "--split",
+                "test",
+                "--checkpoint",
+                str(model),
+                "--device",
+                "cpu",
+                "--out",
+                str(res),
+            ]
+        )
+        == 0
+    )
+    assert "3 already done" in capsys.readouterr().out
+
+    assert (
+        main(
+            [
+                "demo",
+                "--out",
+                str(tmp_path / "demo"),
+                "--frames",
+                "2",
+                "--checkpoint",
+                str(model),
+                "--segmenters",
+                "gt",
+                "--device",
+                "cpu",
+            ]
+        )
+        == 0
+    )
+    printed = capsys.readouterr().out
+    assert "IoU25" in printed and "rot(deg)" in printed
+    assert len(list((tmp_path / "demo" / "gt" / "overlays").glob("*.png"))) == 2
