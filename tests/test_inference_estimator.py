@@ -13,8 +13,9 @@ from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.instances import InstanceDataset
 from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
+from cass.geometry.boxes import center_on_box
 from cass.geometry.projection import Intrinsics
-from cass.inference.estimator import Estimator, SkippedObjectWarning, center_on_box
+from cass.inference.estimator import Estimator, SkippedObjectWarning
 from cass.inference.images import read_depth, read_rgb
 from cass.inference.inputs import (
     DepthUnitWarning,

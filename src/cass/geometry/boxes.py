@@ -45,6 +45,7 @@ __all__ = [
     "CORNER_SIGNS",
     "IOU_MODES",
     "box_corners",
+    "center_on_box",
     "posed_box_corners",
     "posed_box_corners_columns",
     "iou_from_corner_columns",
@@ -187,3 +188,18 @@ def box_iou(
         posed_box_corners_columns(sRT_2, size_2),
         mode,
     )
+
+
+def center_on_box(R: np.ndarray, t: np.ndarray, recon: np.ndarray):
+    """Move a pose's origin to the centre of its reconstruction's axis-aligned box.
+
+    Args:
+        R: ``(3, 3)``; t: ``(3,)``; recon: ``(M, 3)`` object-frame cloud.
+
+    Returns:
+        ``(t_box (3,), size (3,), recon_centred (M, 3))`` with ``R @ recon_centred + t_box
+        == R @ recon + t`` for every point.
+    """
+    lo, hi = recon.min(axis=0), recon.max(axis=0)
+    c = (lo + hi) / 2
+    return t + R @ c, hi - lo, recon - c

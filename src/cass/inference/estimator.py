@@ -20,6 +20,7 @@ import torch
 from cass.categories import resolve
 from cass.datasets.item import InputSpec
 from cass.errors import InputError
+from cass.geometry.boxes import center_on_box
 from cass.inference.inputs import (
     check_depth_units,
     check_frame,
@@ -29,7 +30,7 @@ from cass.inference.inputs import (
 )
 from cass.inference.records import Detection, ObjectEstimate
 
-__all__ = ["Estimator", "center_on_box", "REFINE_MODES", "SkippedObjectWarning"]
+__all__ = ["Estimator", "REFINE_MODES", "SkippedObjectWarning"]
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 KEYS = ("rgb", "choose", "points", "class_id")
@@ -37,21 +38,6 @@ KEYS = ("rgb", "choose", "points", "class_id")
 
 class SkippedObjectWarning(UserWarning):
     """An object was left out (e.g. too few depth points in its mask)."""
-
-
-def center_on_box(R: np.ndarray, t: np.ndarray, recon: np.ndarray):
-    """Move a pose's origin to the centre of its reconstruction's axis-aligned box.
-
-    Args:
-        R: ``(3, 3)``; t: ``(3,)``; recon: ``(M, 3)`` object-frame cloud.
-
-    Returns:
-        ``(t_box (3,), size (3,), recon_centred (M, 3))`` with ``R @ recon_centred + t_box
-        == R @ recon + t`` for every point.
-    """
-    lo, hi = recon.min(axis=0), recon.max(axis=0)
-    c = (lo + hi) / 2
-    return t + R @ c, hi - lo, recon - c
 
 
 def _device(name: str) -> torch.device:

@@ -11,6 +11,8 @@ from collections import defaultdict
 import numpy as np
 import torch
 
+from cass.geometry.boxes import center_on_box
+
 __all__ = ["predictions_to_results", "make_validator", "VAL_METRICS"]
 
 VAL_METRICS = ("IoU25", "IoU50", "IoU75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
@@ -29,7 +31,9 @@ def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
     Args:
         items: instance items (``frame``, ``class_id``, ``R``, ``t``, ``size``,
             ``symmetric``, ``model_points`` as numpy or tensors).
-        preds: matching predictions (``R`` (3,3), ``t`` (3,), ``size`` (3,), ``recon`` (M,3)).
+        preds: matching predictions (``R`` (3,3), ``t`` (3,), ``recon`` (M,3)); the box is
+            the reconstruction's extent, centred as the Estimator does
+            (:func:`cass.geometry.boxes.center_on_box`).
 
     Returns:
         One dict per frame with the keys :mod:`cass.evaluation` reads (poses as ``[R|t]``
@@ -46,10 +50,12 @@ def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
         f["gt_handle_visibility"].append(0 if cid == 6 and bool(item["symmetric"]) else 1)
         f["gt_clouds"].append(np.asarray(item["model_points"], float))
         f["pred_class_ids"].append(cid)
-        f["pred_RTs"].append(_pose_matrix(pred["R"], pred["t"]))
-        f["pred_scales"].append(np.asarray(pred["size"], float))
+        R = np.asarray(pred["R"], float)
+        t_box, size, recon = center_on_box(R, np.asarray(pred["t"], float), pred["recon"])
+        f["pred_RTs"].append(_pose_matrix(R, t_box))
+        f["pred_scales"].append(np.asarray(size, float))
         f["pred_scores"].append(1.0)
-        f["pred_clouds"].append(np.asarray(pred["recon"], float))
+        f["pred_clouds"].append(np.asarray(recon, float))
     out = []
     for name, f in frames.items():
         rec = {k: (np.asarray(v) if not k.endswith("clouds") else v) for k, v in f.items()}
