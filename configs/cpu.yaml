@@ -1,4 +1,4 @@
-# A model worth using after about 1.5 hours on a 2-core CPU: about 0.17 / 0.11 / 0.22 s per
+# A model worth using after about 1 hour on a 2-core CPU: about 0.17 / 0.11 / 0.22 s per
 # iteration in stages 1 / 2 / 3 at batch 8 (4 RGB-D instances + 4 shapes), see README.
 # Override anything with --set, e.g. --set schedule.stage1=5000.
 model_preset: cpu
@@ -12,9 +12,9 @@ data:
   num_workers: 0
   val_instances: 200
 schedule:
-  stage1: 12000
-  stage2: 10000
-  stage3: 5000
+  stage1: 9000
+  stage2: 8000
+  stage3: 3000
   batch_size: 8
   log_every: 50
   val_every: 4000

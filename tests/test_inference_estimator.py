@@ -315,24 +315,10 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     )
     metrics = json.loads((tmp_path / "m.json").read_text())["metrics"]["mean"]
     assert 0 <= metrics["IoU25"] <= 100
-    assert (
-        main(
-            [
-                "infer",
-                str(data),
-                "--split",
-                "test",
-                "--checkpoint",
-                str(model),
-                "--device",
-                "cpu",
-                "--out",
-                str(res),
-            ]
-        )
-        == 0
-    )
-    assert "3 already done" in capsys.readouterr().out
+    capsys.readouterr()
+    again = ["infer", str(data), "--checkpoint", str(model), "--out", str(res), "--overlays", "1"]
+    assert main(again) == 0
+    assert "(3 already done)" in capsys.readouterr().out
 
     assert (
         main(

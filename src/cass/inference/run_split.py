@@ -82,7 +82,8 @@ def infer_split(
         ref = dataset.frames[index]
         name = f"{split}/{ref.scene}/{ref.frame}"
         path = results / result_name(name)
-        if path.is_file() and index >= overlays:
+        overlay = out / "overlays" / f"{ref.scene}_{ref.frame}.png"
+        if path.is_file() and (index >= overlays or overlay.is_file()):
             reused += 1
             continue
         record = dataset.load(ref)
@@ -104,8 +105,8 @@ def infer_split(
         save_result(path, result)
         if index < overlays:
             image = draw_overlay(record.color, record.intrinsics.K, objects)
-            (out / "overlays").mkdir(exist_ok=True)
-            write_rgb_png(out / "overlays" / f"{ref.scene}_{ref.frame}.png", image)
+            overlay.parent.mkdir(exist_ok=True)
+            write_rgb_png(overlay, image)
     summary = {
         "data": str(root),
         "split": split,
