@@ -14,7 +14,17 @@ import sys
 from cass import __version__
 from cass.errors import InputError
 
-COMMANDS = ("demo", "predict", "infer", "generate", "shapes", "show", "evaluate", "train")
+COMMANDS = (
+    "demo",
+    "predict",
+    "infer",
+    "generate",
+    "shapes",
+    "show",
+    "evaluate",
+    "train",
+    "train_segmenter",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

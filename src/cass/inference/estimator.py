@@ -21,6 +21,7 @@ from cass.categories import resolve
 from cass.datasets.item import InputSpec
 from cass.errors import InputError
 from cass.geometry.boxes import center_on_box
+from cass.geometry.projection import backproject
 from cass.inference.inputs import (
     check_depth_units,
     check_frame,
@@ -34,6 +35,7 @@ __all__ = ["Estimator", "REFINE_MODES", "SkippedObjectWarning"]
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 KEYS = ("rgb", "choose", "points", "class_id")
+ICP_POINTS = 1000  # observed points given to ICP: all distinct mask pixels, up to this many
 
 
 class SkippedObjectWarning(UserWarning):
@@ -176,7 +178,8 @@ class Estimator:
                 n_points=int(item["n_valid"]),
             )
             if refine != "none":
-                obj = _refined(obj, item["points"].numpy(), scale=refine == "icp-scale")
+                observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
+                obj = _refined(obj, observed, scale=refine == "icp-scale")
             objects.append(obj)
         return objects
 
@@ -214,6 +217,14 @@ class Estimator:
         batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
         out = self.net.predict(batch)
         return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon")}
+
+
+def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:
+    """Up to ``n`` distinct back-projected depth points of ``mask``, ``(<=n, 3)``."""
+    points, _ = backproject(depth, K, mask)
+    if len(points) > n:
+        points = points[np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))]
+    return points
 
 
 def _refined(obj: ObjectEstimate, observed: np.ndarray, scale: bool) -> ObjectEstimate:
