@@ -16,9 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/cass generate --out outputs/demo_data --split test --frames 6 --workers 2
-	$(BIN)/cass show outputs/demo_data --split test --frames 0-5 --out outputs/demo_show
-	@echo "pictures of the generated frames: outputs/demo_show/"
+	$(BIN)/cass demo --out outputs/demo
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
@@ -27,6 +25,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_generate.py
 	$(BIN)/python benchmarks/bench_evaluate.py
+	$(BIN)/python benchmarks/bench_train.py
+	$(BIN)/python benchmarks/bench_infer.py
 
 clean:
 	rm -rf outputs .pytest_cache .ruff_cache

@@ -46,5 +46,5 @@ def run(args) -> int:
         print(format_object_errors(run_["objects"]))
         print()
         print(run_["report"].markdown(), end="")
-        print(f"\noverlays: {', '.join(str(p) for p in run_['overlays'])}")
+        print(f"\noverlays: {run_['sheet']} (one PNG per frame next to it)")
     return 0

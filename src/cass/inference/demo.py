@@ -13,7 +13,7 @@ import numpy as np
 
 from cass.evaluation.io import FrameResult, load_results
 
-__all__ = ["run_demo", "object_errors", "format_object_errors"]
+__all__ = ["run_demo", "object_errors", "format_object_errors", "write_sheet"]
 
 
 def object_errors(frame: FrameResult) -> list[dict]:
@@ -77,6 +77,23 @@ def format_object_errors(named_rows: list[tuple[str, list[dict]]]) -> str:
     return "\n".join(lines)
 
 
+def write_sheet(path: Path, images: list[Path], columns: int = 2) -> None:
+    """Tile PNG images (all of one size) into one JPEG, ``columns`` per row, atomically."""
+    import cv2
+
+    from cass.atomic import atomic_write_bytes
+
+    tiles = [cv2.imread(str(p)) for p in images]
+    if not tiles:
+        return
+    blank = np.zeros_like(tiles[0])
+    tiles += [blank] * (-len(tiles) % columns)
+    rows = [cv2.hconcat(tiles[i : i + columns]) for i in range(0, len(tiles), columns)]
+    ok, buf = cv2.imencode(".jpg", cv2.vconcat(rows), [cv2.IMWRITE_JPEG_QUALITY, 88])
+    if ok:
+        atomic_write_bytes(path, buf.tobytes())
+
+
 def run_demo(
     out_dir: str | Path = "outputs/demo",
     frames: int = 4,
@@ -91,7 +108,8 @@ def run_demo(
 
     Returns:
         ``{segmenter: {"report": EvaluationReport, "objects": [(frame, rows)],
-        "overlays": [paths], "summary": infer summary}}``.
+        "overlays": [paths], "sheet": the overlays tiled in one JPEG, "summary": infer
+        summary}}``.
     """
     from cass.datasets.generate import GenerateConfig, generate
     from cass.evaluation.evaluator import evaluate
@@ -124,10 +142,14 @@ def run_demo(
         report = evaluate(results)
         report.write(folder / "report")
         named = [(Path(r.source).stem.replace("results_", ""), object_errors(r)) for r in results]
+        overlays = sorted((folder / "overlays").glob("*.png"))
+        sheet = folder / "overlays.jpg"
+        write_sheet(sheet, overlays)
         runs[name] = {
             "report": report,
             "objects": named,
-            "overlays": sorted((folder / "overlays").glob("*.png")),
+            "overlays": overlays,
+            "sheet": sheet,
             "summary": summary,
         }
     return runs

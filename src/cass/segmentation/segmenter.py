@@ -1,0 +1,124 @@
+"""The built-in instance segmenter: category, mask and score of every object in an RGB-D frame.
+
+Example:
+    >>> seg = BuiltinSegmenter.from_checkpoint("runs/segmenter/segmenter.pt")
+    >>> dets = seg(rgb, depth)          # list of Detection, by descending score
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cass.errors import InputError
+from cass.inference.records import Detection
+from cass.segmentation.export import read_segmenter
+from cass.segmentation.inputs import (
+    InputConfig,
+    check_frame,
+    input_size_for,
+    normalize_input,
+    resize_frame,
+)
+from cass.segmentation.model import NetConfig, SegNet, fuse_batchnorm
+from cass.segmentation.postprocess import PostConfig, full_size_masks, group_instances
+
+__all__ = ["BuiltinSegmenter", "DEFAULT_SCORE_THRESHOLD"]
+
+DEFAULT_SCORE_THRESHOLD = 0.3
+
+
+class BuiltinSegmenter:
+    """A trained :class:`~cass.segmentation.model.SegNet` with its pre- and post-processing.
+
+    Args:
+        net: the network (put in eval mode).
+        input_cfg: the input resolution and normalisation it was trained with.
+        post: post-processing thresholds.
+        score_threshold: detections scoring below it are dropped.
+        device: where the network runs.
+    """
+
+    def __init__(
+        self,
+        net: SegNet,
+        input_cfg: InputConfig,
+        post: PostConfig | None = None,
+        score_threshold: float = DEFAULT_SCORE_THRESHOLD,
+        device: str | torch.device = "cpu",
+    ):
+        if not 0.0 <= score_threshold <= 1.0:
+            raise InputError(f"score_threshold={score_threshold}: expected a value in [0, 1]")
+        self.device = torch.device(device)
+        self.net = net.to(self.device).eval()
+        self.input_cfg = input_cfg
+        self.post = post or PostConfig()
+        self.score_threshold = float(score_threshold)
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        device: str | torch.device = "cpu",
+        score_threshold: float | None = None,
+    ) -> BuiltinSegmenter:
+        """Load ``segmenter.pt`` (or a ``cass train-segmenter`` checkpoint); BatchNorm is
+        folded into the convolutions (:func:`~cass.segmentation.model.fuse_batchnorm`).
+
+        Raises:
+            InputError: the file is missing, damaged or not a segmenter (named in the message).
+        """
+        data = read_segmenter(path)
+        try:
+            net = SegNet(NetConfig.from_dict(data["net"]))
+            net.load_state_dict(data["model"])
+            fuse_batchnorm(net)
+            input_cfg = InputConfig.from_dict(data["input"])
+            post = PostConfig.from_dict(data["post"])
+        except (RuntimeError, TypeError, InputError) as exc:
+            raise InputError(
+                f"segmenter checkpoint {path}: inconsistent contents ({exc})"
+            ) from None
+        if score_threshold is None:
+            score_threshold = float(data.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
+        return cls(net, input_cfg, post, score_threshold, device)
+
+    @torch.inference_mode()
+    def heads(self, rgb: np.ndarray, depth: np.ndarray) -> dict[str, torch.Tensor]:
+        """The network's raw outputs for one frame (``(C', h, w)`` CPU tensors, module
+        :mod:`cass.segmentation.model`)."""
+        rgb, depth = check_frame(rgb, depth)
+        size = input_size_for(*rgb.shape[:2], self.input_cfg)
+        small_rgb, small_depth = resize_frame(rgb, depth, size, self.input_cfg.min_valid)
+        x = torch.from_numpy(normalize_input(small_rgb, small_depth, self.input_cfg))
+        out = self.net(x[None].to(self.device))
+        return {k: v[0].float().cpu() for k, v in out.items()}
+
+    def __call__(
+        self, rgb: np.ndarray, depth: np.ndarray, score_threshold: float | None = None
+    ) -> list[Detection]:
+        """Segment one frame.
+
+        Args:
+            rgb: ``(H, W, 3)`` uint8 RGB.
+            depth: ``(H, W)`` float metres, 0 = missing.
+            score_threshold: overrides :attr:`score_threshold` for this call.
+
+        Returns:
+            :class:`~cass.inference.records.Detection` list (``mask (H, W)`` bool, disjoint),
+            by descending score.
+        """
+        thr = self.score_threshold if score_threshold is None else float(score_threshold)
+        out = self.heads(rgb, depth)
+        inst = group_instances(out["semantic"], out["center"][0], out["offset"], self.post)
+        sel = inst.scores >= thr
+        inst.keep, inst.class_ids = inst.keep[sel], inst.class_ids[sel]
+        inst.scores = inst.scores[sel]
+        masks = full_size_masks(inst, np.asarray(rgb).shape[:2])
+        return [
+            Detection(class_id=int(c), score=float(s), mask=m)
+            for c, s, m in zip(inst.class_ids, inst.scores, masks, strict=True)
+            if m.any()
+        ]
