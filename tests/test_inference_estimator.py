@@ -341,3 +341,18 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "IoU25" in printed and "rot(deg)" in printed
     assert len(list((tmp_path / "demo" / "gt" / "overlays").glob("*.png"))) == 2
+
+
+def test_icp_points_are_the_masks_back_projected_depth():
+    from cass.geometry.projection import backproject
+    from cass.inference.estimator import _observed_points
+
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.5, 1.0, (48, 64)).astype(np.float32)
+    mask = np.zeros((48, 64), bool)
+    mask[10:20, 30:50] = True
+    K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])
+    full, _ = backproject(depth, K, mask)
+    np.testing.assert_allclose(_observed_points(depth, K, mask, 10**6, 0), full, atol=1e-12)
+    some = _observed_points(depth, K, mask, 50, 0)
+    assert len(some) == 50 and len({tuple(p) for p in some}) == 50

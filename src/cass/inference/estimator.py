@@ -29,13 +29,13 @@ from cass.inference.inputs import (
     object_input,
     resolve_intrinsics,
 )
-from cass.inference.records import Detection, ObjectEstimate
+from cass.inference.records import Detection, ObjectEstimate, mask_bbox
 
 __all__ = ["Estimator", "REFINE_MODES", "SkippedObjectWarning"]
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 KEYS = ("rgb", "choose", "points", "class_id")
-ICP_POINTS = 1000  # observed points given to ICP: all distinct mask pixels, up to this many
+ICP_POINTS = 500  # observed points given to ICP: distinct mask pixels, up to this many
 
 
 class SkippedObjectWarning(UserWarning):
@@ -221,7 +221,11 @@ class Estimator:
 
 def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:
     """Up to ``n`` distinct back-projected depth points of ``mask``, ``(<=n, 3)``."""
-    points, _ = backproject(depth, K, mask)
+    y1, x1, y2, x2 = (int(v) for v in mask_bbox(mask))
+    K_box = np.array(K, dtype=np.float64)
+    K_box[0, 2] -= x1  # the box's own camera: same rays, shifted pixel origin
+    K_box[1, 2] -= y1
+    points, _ = backproject(depth[y1:y2, x1:x2], K_box, mask[y1:y2, x1:x2])
     if len(points) > n:
         points = points[np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))]
     return points

@@ -1,0 +1,49 @@
+"""The bundled model and segmenter load and work on a fresh frame of unseen instances."""
+
+import numpy as np
+import pytest
+import torch
+
+from cass.categories import CATEGORIES
+from cass.datasets.generate import GenerateConfig, generate
+from cass.datasets.reader import NocsDataset
+from cass.inference.estimator import Estimator
+from cass.inference.segmenters import BuiltinFrameSegmenter, GtSegmenter
+from cass.pretrained import model_path, segmenter_path
+
+
+@pytest.fixture(scope="module")
+def frame(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bundled")
+    generate(GenerateConfig(out=str(root), split="test", frames=1, seed=11), progress=False)
+    return NocsDataset(root, "test")[0]
+
+
+def test_bundled_files_are_small_enough_to_live_in_the_repository():
+    total = model_path().stat().st_size + segmenter_path().stat().st_size
+    assert total <= 25 * 2**20
+
+
+def test_bundled_segmenter_finds_the_objects(frame):
+    torch.set_num_threads(1)
+    dets = BuiltinFrameSegmenter(device="cpu")(frame)
+    assert dets and all(0 <= d.score <= 1 for d in dets)
+    assert [d.score for d in dets] == sorted((d.score for d in dets), reverse=True)
+    best = []
+    for gt in GtSegmenter()(frame):
+        ious = [(gt.mask & d.mask).sum() / (gt.mask | d.mask).sum() for d in dets]
+        best.append(max(ious))
+    assert max(best) > 0.7  # the largest objects at least are segmented well
+
+
+def test_bundled_model_estimates_plausible_poses(frame):
+    torch.set_num_threads(1)
+    est = Estimator.from_checkpoint(device="cpu")
+    assert est.categories == [c.name for c in CATEGORIES]
+    objects = est.predict(frame.color, frame.depth, frame.intrinsics, GtSegmenter()(frame))
+    assert len(objects) == len(frame.class_ids)
+    T = frame.T_cam_obj
+    for obj, gt_t in zip(objects, T[:, :3, 3], strict=True):
+        assert np.isfinite(obj.R).all() and np.isfinite(obj.recon).all()
+        assert np.all((obj.size > 0.01) & (obj.size < 0.8))
+        assert np.linalg.norm(obj.t - gt_t) < 0.1  # within 10 cm of the truth
