@@ -13,7 +13,7 @@ data:
   val_instances: 200
 schedule:
   stage1: 9000
-  stage2: 8000
+  stage2: 11000
   stage3: 3000
   batch_size: 8
   log_every: 50
