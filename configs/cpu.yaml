@@ -1,5 +1,5 @@
-# A model worth using after about 1 hour on a 2-core CPU: about 0.17 / 0.11 / 0.22 s per
-# iteration in stages 1 / 2 / 3 at batch 8 (4 RGB-D instances + 4 shapes), see README.
+# The bundled model's preset: 89 minutes of steps on one CPU thread (0.25 / 0.18 / 0.36 s per
+# iteration in stages 1 / 2 / 3 at batch 8 = 4 RGB-D instances + 4 shapes), see README.
 # Override anything with --set, e.g. --set schedule.stage1=5000.
 model_preset: cpu
 seed: 0
