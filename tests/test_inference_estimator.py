@@ -341,6 +341,8 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "IoU25" in printed and "rot(deg)" in printed
     assert len(list((tmp_path / "demo" / "gt" / "overlays").glob("*.png"))) == 2
+    assert main(["demo", "--threads", "0", "--out", str(tmp_path / "demo")]) == 2
+    assert "--threads 0" in capsys.readouterr().err
 
 
 def test_icp_points_are_the_masks_back_projected_depth():

@@ -20,3 +20,22 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
         "('icp') or also scale ('icp-scale'); default none",
     )
     p.add_argument("--device", default="auto", help="auto (CUDA if available), cpu, cuda, ...")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="torch CPU threads (default 1: faster than 2 for these small networks on the "
+        "2-core machine of the README's benchmark)",
+    )
+
+
+def apply_threads(threads: int) -> None:
+    """Set torch's CPU thread count, refusing a non-positive one."""
+    import torch
+
+    from cass.errors import InputError
+
+    if threads < 1:
+        raise InputError(f"--threads {threads}: expected a positive number")
+    torch.set_num_threads(threads)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from cass.commands._inference_args import apply_threads
 from cass.inference.estimator import REFINE_MODES
 
 DESCRIPTION = """\
@@ -28,10 +29,12 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--refine", choices=REFINE_MODES, default="none")
     p.add_argument("--device", default="auto")
+    p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    apply_threads(args.threads)
     from cass.errors import InputError
     from cass.inference.demo import format_object_errors, run_demo
 

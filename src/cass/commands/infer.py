@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cass.commands._inference_args import add_model_arguments
+from cass.commands._inference_args import add_model_arguments, apply_threads
 
 DESCRIPTION = """\
 Estimate pose, size and shape for every frame of a NOCS-format split and write one NOCS
@@ -38,6 +38,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    apply_threads(args.threads)
     from pathlib import Path
 
     from cass.errors import InputError

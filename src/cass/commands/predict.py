@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cass.commands._inference_args import add_model_arguments
+from cass.commands._inference_args import add_model_arguments, apply_threads
 
 DESCRIPTION = """\
 Estimate every object of the known categories in one RGB-D image: 6D pose, metric size
@@ -65,6 +65,7 @@ def _detections(spec: str, rgb, depth, device: str):
 
 
 def run(args) -> int:
+    apply_threads(args.threads)
     from pathlib import Path
 
     from cass.inference import outputs
