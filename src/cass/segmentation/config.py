@@ -21,7 +21,7 @@ from cass.errors import InputError
 from cass.segmentation.inputs import InputConfig
 from cass.segmentation.model import NetConfig
 from cass.segmentation.postprocess import PostConfig
-from cass.training.config import _coerce
+from cass.training.config import _coerce, override_targets, read_yaml_mapping
 
 __all__ = [
     "SegDataConfig",
@@ -177,29 +177,10 @@ def load_segmenter_config(
     path: str | Path | None, overrides: list[str] | None = None
 ) -> SegmenterConfig:
     """Read a YAML preset (or the defaults when ``path`` is None) and apply overrides."""
-    d: dict = {}
-    if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise InputError(f"--config {p}: file not found")
-        try:
-            d = yaml.safe_load(p.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise InputError(f"{p}: not valid YAML ({exc})") from None
-        if not isinstance(d, dict):
-            raise InputError(f"{p}: expected a mapping at the top level")
+    d = read_yaml_mapping(path)
     d = segmenter_config_to_dict(segmenter_config_from_dict(d, str(path or "defaults")))
-    for item in overrides or []:
-        if "=" not in item:
-            raise InputError(f"override {item!r}: expected key=value, e.g. optim.lr=1e-3")
-        key, raw = item.split("=", 1)
-        parts = key.strip().split(".")
-        node = d
-        for p in parts[:-1]:
-            if not isinstance(node.get(p), dict):
-                raise InputError(f"override {item!r}: unknown section {p!r}")
-            node = node[p]
-        if parts[-1] not in node:
-            raise InputError(f"override {item!r}: unknown key {key.strip()!r}")
-        node[parts[-1]] = raw
+    for node, leaf, raw, key, item in override_targets(d, overrides):
+        if leaf not in node:
+            raise InputError(f"override {item!r}: unknown key {key!r}")
+        node[leaf] = raw
     return segmenter_config_from_dict(d, "overrides")

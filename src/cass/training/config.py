@@ -168,39 +168,57 @@ def config_from_dict(d: dict, source: str = "config") -> TrainConfig:
     return cfg
 
 
-def apply_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
-    """Apply ``section.key=value`` strings (``model.latent_dim=128``, ``seed=3``)."""
-    d = config_to_dict(cfg)
+def read_yaml_mapping(path: str | Path | None) -> dict:
+    """The top-level mapping of a YAML preset (``{}`` for ``None``); errors name the file."""
+    if path is None:
+        return {}
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"--config {p}: file not found")
+    try:
+        d = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise InputError(f"{p}: not valid YAML ({exc})") from None
+    if not isinstance(d, dict):
+        raise InputError(f"{p}: expected a mapping at the top level")
+    return d
+
+
+def override_targets(d: dict, overrides: list[str] | None):
+    """Walk ``section.key=value`` strings through the nested dict ``d``.
+
+    Yields ``(node, leaf, raw, key, item)``: the dict holding the key, its last name, the
+    raw string value, the dotted key and the whole override, for the caller to check and
+    set. An override without ``=`` or through an unknown section raises InputError.
+    """
     for item in overrides or []:
         if "=" not in item:
             raise InputError(f"override {item!r}: expected key=value, e.g. optim.lr=3e-4")
         key, raw = item.split("=", 1)
-        parts = key.strip().split(".")
+        key = key.strip()
+        parts = key.split(".")
         node = d
         for p in parts[:-1]:
             if not isinstance(node.get(p), dict):
                 raise InputError(f"override {item!r}: unknown section {p!r}")
             node = node[p]
-        if parts[0] == "model":
-            node[parts[-1]] = _parse_scalar(raw)  # checked by ModelConfig.from_dict
-        elif parts[-1] not in node:
+        yield node, parts[-1], raw, key, item
+
+
+def apply_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
+    """Apply ``section.key=value`` strings (``model.latent_dim=128``, ``seed=3``)."""
+    d = config_to_dict(cfg)
+    for node, leaf, raw, key, item in override_targets(d, overrides):
+        if key.split(".")[0] == "model":
+            node[leaf] = _parse_scalar(raw)  # checked by ModelConfig.from_dict
+        elif leaf not in node:
             raise InputError(f"override {item!r}: unknown key {key!r}")
         else:
-            node[parts[-1]] = _coerce(raw, node[parts[-1]], key)
+            node[leaf] = _coerce(raw, node[leaf], key)
     return config_from_dict(d, "overrides")
 
 
 def load_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:
     """Read a YAML preset (or the defaults when ``path`` is None) and apply overrides."""
-    d: dict = {}
-    if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise InputError(f"--config {p}: file not found")
-        try:
-            d = yaml.safe_load(p.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise InputError(f"{p}: not valid YAML ({exc})") from None
-        if not isinstance(d, dict):
-            raise InputError(f"{p}: expected a mapping at the top level")
+    d = read_yaml_mapping(path)
     return apply_overrides(config_from_dict(d, str(path or "defaults")), overrides or [])
