@@ -5,6 +5,8 @@ Multi-GPU / multi-node: ``torchrun --nproc_per_node K -m cass.cli train ...`` (P
 
 from __future__ import annotations
 
+from cass.commands._config_args import add_set_argument
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("train", help="train the CASS network (3 stages)", description=__doc__)
@@ -14,15 +16,7 @@ def add_parser(sub) -> None:
     p.add_argument("--data", required=True, help="dataset root (cass generate output or NOCS)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, logs, plots)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override any config value, e.g. --set optim.lr=3e-4 "
-        "--set model.latent_dim=128 --set schedule.stage1=2000 (repeatable)",
-    )
+    add_set_argument(p, "--set optim.lr=3e-4 --set model.latent_dim=128 --set schedule.stage1=2000")
     p.add_argument("--no-val", action="store_true", help="skip validation on the val split")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

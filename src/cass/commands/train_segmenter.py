@@ -7,6 +7,8 @@ and the scores on ``data.eval_split`` in ``segmenter_eval.json`` / ``.md``.
 
 from __future__ import annotations
 
+from cass.commands._config_args import add_set_argument
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -17,14 +19,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", required=True, help="run folder (checkpoints, logs, report)")
     p.add_argument("--iterations", type=int, default=None, help="schedule.iterations")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override any config value, e.g. --set optim.lr=1e-3 --set input.width=160 "
-        "--set model.widths=[16,32,48,64,96] (repeatable)",
+    add_set_argument(
+        p, "--set optim.lr=1e-3 --set input.width=160 --set model.widths=[16,32,48,64,96]"
     )
     p.add_argument(
         "--evaluate-only",

@@ -19,13 +19,13 @@ import torch
 
 from cass.categories import resolve
 from cass.datasets.item import InputSpec
+from cass.datasets.window import depth_to_mm
 from cass.errors import InputError
 from cass.geometry.boxes import center_on_box
 from cass.geometry.projection import backproject
 from cass.inference.inputs import (
     check_depth_units,
     check_frame,
-    depth_mm_of,
     object_input,
     resolve_intrinsics,
 )
@@ -184,7 +184,7 @@ class Estimator:
         return objects
 
     def _inputs(self, rgb, depth, K, detections, seed):
-        depth_mm = depth_mm_of(depth)
+        depth_mm = depth_to_mm(depth)  # the unit the model was trained on
         H, W = depth.shape
         dets, items = [], []
         for i, det in enumerate(detections):

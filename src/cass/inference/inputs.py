@@ -12,7 +12,7 @@ import warnings
 import numpy as np
 
 from cass.datasets.item import InputSpec, make_item
-from cass.datasets.window import InstanceWindow, depth_to_mm
+from cass.datasets.window import InstanceWindow
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics
 from cass.inference.records import mask_bbox
@@ -154,8 +154,3 @@ def object_input(
     item = make_item(window, spec, None, (int(seed),))
     item["n_valid"] = valid
     return item
-
-
-def depth_mm_of(depth_m: np.ndarray) -> np.ndarray:
-    """``(H, W)`` float32 metres -> uint16 millimetres, the unit the model was trained on."""
-    return depth_to_mm(depth_m)
