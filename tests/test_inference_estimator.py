@@ -163,7 +163,15 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
     refined = est.predict(
         record.color, record.depth, record.intrinsics, detections=dets[:1], refine="icp-scale"
     )
-    assert refined[0].scale == 1.0 or refined[0].refined
+    r, base = refined[0], again[0]
+    if r.refined:  # ICP's scale is carried into the size and the reconstruction
+        assert 0.7 <= r.scale <= 1.4
+        np.testing.assert_allclose(r.size, base.size * r.scale, rtol=1e-6)
+        np.testing.assert_allclose(r.recon, base.recon * r.scale, rtol=1e-5, atol=1e-7)
+    else:  # a refusal leaves the network's estimate untouched
+        assert r.scale == 1.0
+        np.testing.assert_array_equal(r.R, base.R)
+        np.testing.assert_array_equal(r.t, base.t)
 
 
 def test_estimator_refuses_bad_inputs_and_checkpoints(data, model, tmp_path):
