@@ -159,7 +159,10 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
         assert obj.corners.shape == (8, 3)
         json.dumps(obj.to_json())
     again = est.predict(record.color, record.depth, record.intrinsics, detections=dets[:1])
-    np.testing.assert_array_equal(again[0].R, objects[0].R)  # deterministic
+    twice = est.predict(record.color, record.depth, record.intrinsics, detections=dets[:1])
+    np.testing.assert_array_equal(twice[0].R, again[0].R)  # deterministic
+    # alone or batched with the frame's other objects: the same up to float rounding
+    np.testing.assert_allclose(again[0].R, objects[0].R, atol=1e-5)
     refined = est.predict(
         record.color, record.depth, record.intrinsics, detections=dets[:1], refine="icp-scale"
     )
@@ -170,8 +173,8 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
         np.testing.assert_allclose(r.recon, base.recon * r.scale, rtol=1e-5, atol=1e-7)
     else:  # a refusal leaves the network's estimate untouched
         assert r.scale == 1.0
-        np.testing.assert_array_equal(r.R, base.R)
-        np.testing.assert_array_equal(r.t, base.t)
+        np.testing.assert_allclose(r.R, base.R, atol=1e-6)
+        np.testing.assert_allclose(r.t, base.t, atol=1e-6)
 
 
 def test_estimator_refuses_bad_inputs_and_checkpoints(data, model, tmp_path):
