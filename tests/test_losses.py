@@ -1,4 +1,4 @@
-"""Losses against naive references: Chamfer, KL, the pose loss (ADD / ADD-S), quaternions."""
+"""Losses against naive references: Chamfer, box, KL, pose (ADD / ADD-S), rotation outputs."""
 
 import math
 
@@ -9,10 +9,12 @@ import torch
 from cass.errors import InputError
 from cass.geometry.rotations import quaternion_to_matrix as np_quaternion_to_matrix
 from cass.losses import (
+    box_extent_loss,
     chamfer_distance,
     kl_divergence,
     pose_loss,
     quaternion_to_matrix,
+    rotation_6d_to_matrix,
     rotation_loss,
     squared_distances,
 )
@@ -272,3 +274,57 @@ def test_rotation_loss_has_no_flipped_minimum():
     assert bool((got[1:] > got[:-1]).all())
     with pytest.raises(InputError, match="rotation_loss"):
         rotation_loss(R[:, :2], R, torch.zeros(9, dtype=bool))
+
+
+# ------------------------------------------------------------------ box extent
+
+
+def test_box_extent_loss_hand_computed_and_reaches_only_extreme_points():
+    y = torch.tensor([[[0.0, 0.0, 0.0], [0.1, 0.2, 0.3]]], dtype=torch.float64)
+    # x's box is y's with max x 0.02 too far out and min z 0.01 too far in
+    x = torch.tensor(
+        [[[0.0, 0.0, 0.01], [0.12, 0.2, 0.3], [0.05, 0.1, 0.1]]], dtype=torch.float64
+    ).requires_grad_()
+    loss = box_extent_loss(x, y)
+    torch.testing.assert_close(loss, torch.tensor([0.02**2 + 0.01**2], dtype=torch.float64))
+    loss.sum().backward()
+    assert x.grad[0, 2].abs().sum() == 0  # the inner point gets no gradient
+    torch.testing.assert_close(x.grad[0, 1, 0], torch.tensor(2 * 0.02, dtype=torch.float64))
+    torch.testing.assert_close(x.grad[0, 0, 2], torch.tensor(2 * 0.01, dtype=torch.float64))
+    assert box_extent_loss(y, y).item() == 0.0
+    with pytest.raises(InputError, match="box_extent_loss"):
+        box_extent_loss(x.detach(), torch.zeros(2, 2, 3))
+
+
+def test_box_extent_loss_is_one_stray_point_not_its_share_of_the_chamfer():
+    g = torch.Generator().manual_seed(0)
+    y = 0.05 * torch.rand(1, 500, 3, generator=g, dtype=torch.float64)
+    x = y.clone()
+    x[0, 0, 1] = y[0, :, 1].max() + 0.025  # one point 2.5 cm above the shape
+    expected = torch.tensor([0.025**2], dtype=torch.float64)
+    torch.testing.assert_close(box_extent_loss(x, y), expected)
+    assert chamfer_distance(x, y).item() < 0.01 * box_extent_loss(x, y).item()
+
+
+# ------------------------------------------------------------------ 6D rotations
+
+
+def test_rotation_6d_of_a_matrix_columns_gives_the_matrix_back():
+    R = random_rotations(8, seed=3)
+    d6 = torch.cat([R[:, :, 1], R[:, :, 0]], dim=1)
+    torch.testing.assert_close(rotation_6d_to_matrix(d6), R)
+    # scaling and skewing the x input within the x-y plane changes nothing
+    skewed = torch.cat([3 * R[:, :, 1], 0.5 * R[:, :, 0] + 2 * R[:, :, 1]], dim=1)
+    torch.testing.assert_close(rotation_6d_to_matrix(skewed), R)
+
+
+def test_rotation_6d_is_proper_and_keeps_the_y_direction():
+    g = torch.Generator().manual_seed(1)
+    d6 = torch.randn(100, 6, generator=g, dtype=torch.float64)
+    R = rotation_6d_to_matrix(d6)
+    eye = torch.eye(3, dtype=torch.float64).expand(100, 3, 3)
+    torch.testing.assert_close(R.transpose(1, 2) @ R, eye)
+    torch.testing.assert_close(torch.linalg.det(R), torch.ones(100, dtype=torch.float64))
+    torch.testing.assert_close(R[:, :, 1], d6[:, :3] / d6[:, :3].norm(dim=1, keepdim=True))
+    with pytest.raises(InputError, match=r"\(\.\.\., 6\)"):
+        rotation_6d_to_matrix(torch.zeros(2, 4))

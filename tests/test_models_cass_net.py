@@ -73,14 +73,16 @@ def test_every_trainable_parameter_gets_a_gradient_frozen_ones_none(overrides, s
 
 
 def test_stage_losses_and_keys():
-    net = tiny()
+    net = tiny(box_weight=0.5)
     b = batch_for(net)
     out1 = net(b, 1)
-    assert {"loss", "cass", "cd_3d", "cd_rgbd", "kl"} <= set(out1) and "pose" not in out1
+    assert {"loss", "cass", "cd_3d", "cd_rgbd", "kl", "box"} <= set(out1) and "pose" not in out1
     beta = net.cfg.kl_weight
     torch.testing.assert_close(
-        out1["loss"].detach(), out1["cd_3d"] + out1["cd_rgbd"] + beta * out1["kl"]
+        out1["loss"].detach(),
+        out1["cd_3d"] + out1["cd_rgbd"] + beta * out1["kl"] + 0.5 * out1["box"],
     )
+    assert out1["box"] > 0
     out2 = net(b, 2)
     assert {"loss", "pose", "rot_err", "trans_err"} <= set(out2) and "cass" not in out2
     torch.testing.assert_close(out2["loss"].detach(), out2["pose"])
@@ -92,11 +94,16 @@ def test_stage_losses_and_keys():
 
 
 def test_no_bm_losses():
-    net = tiny(no_bm=True)
+    net = tiny(no_bm=True, box_weight=0.5)
     out = net(batch_for(net), 1)
-    assert "code_l2" in out and out["code_l2"] > 0
+    assert "code_l2" in out and out["code_l2"] > 0 and out["box"] > 0
     cfg = net.cfg
-    expected = out["cd_3d"] + cfg.kl_weight * out["kl"] + cfg.code_weight * out["code_l2"]
+    expected = (
+        out["cd_3d"]
+        + cfg.kl_weight * out["kl"]
+        + 0.5 * out["box"]
+        + cfg.code_weight * out["code_l2"]
+    )
     torch.testing.assert_close(out["loss"].detach(), expected)
     assert net.rgbd_encoder.head.logvar is None  # a regression, no sampling
 
@@ -173,17 +180,18 @@ def test_batch_errors_name_the_key():
         check_batch({k: v[:0] for k, v in b.items()}, KEYS_PREDICT)
 
 
+@pytest.mark.parametrize("rotation", ["quaternion", "6d"])
 @pytest.mark.parametrize("B", [1, 3])
 @pytest.mark.parametrize("S", [32, 40])
-def test_predict_deterministic_proper_rotation_and_size(B, S):
-    net = tiny()
+def test_predict_deterministic_proper_rotation_and_size(B, S, rotation):
+    net = tiny(rotation=rotation)
     b = batch_for(net, B=B, S=S)
     net(b, 3)  # move the BatchNorm statistics off their initial values
     net.eval()
     inputs = {k: b[k] for k in KEYS_PREDICT}  # the 3D branch and ground truth are not needed
     p1, p2 = net.predict(inputs), net.predict(inputs)
     M, N = net.cfg.n_points, net.cfg.latent_dim
-    shapes = {"R": (B, 3, 3), "t": (B, 3), "quaternion": (B, 4), "recon": (B, M, 3)}
+    shapes = {"R": (B, 3, 3), "t": (B, 3), "recon": (B, M, 3)}
     shapes.update({"size": (B, 3), "code": (B, N)})
     for k, shape in shapes.items():
         assert p1[k].shape == shape, k
@@ -194,7 +202,6 @@ def test_predict_deterministic_proper_rotation_and_size(B, S):
         R @ R.transpose(1, 2), torch.eye(3).expand(B, 3, 3), atol=1e-5, rtol=0
     )
     torch.testing.assert_close(torch.linalg.det(R), torch.ones(B), atol=1e-5, rtol=0)
-    torch.testing.assert_close(p1["quaternion"].norm(dim=1), torch.ones(B))
     torch.testing.assert_close(p1["size"], p1["recon"].amax(1) - p1["recon"].amin(1))
     # the translation is an offset from the observed patch's centroid
     shift = torch.tensor([0.1, -0.05, 0.3])

@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from cass.errors import InputError
+from cass.losses import quaternion_to_matrix, rotation_6d_to_matrix
 from cass.models import (
     FoldingDecoder,
     LatentHead,
@@ -192,25 +193,28 @@ def test_latent_head_reparameterisation_statistics():
     torch.testing.assert_close(code.std(0), torch.full((3,), 0.5), atol=0.02, rtol=0)
 
 
+@pytest.mark.parametrize("rotation, width", [("quaternion", 4), ("6d", 6)])
 @pytest.mark.parametrize("B", [1, 3])
-def test_pose_head_shapes_and_class_selection(B):
-    head = PoseHead(3 * N, CFG.pose_hidden, CFG.num_classes).train()
+def test_pose_head_shapes_and_class_selection(B, rotation, width):
+    head = PoseHead(3 * N, CFG.pose_hidden, CFG.num_classes, rotation).train()
     feats = torch.randn(B, 3 * N)
     cls = torch.arange(B) % CFG.num_classes + 1
     out = head(feats, cls)
-    assert out.quaternion.shape == (B, 4) and out.offset.shape == (B, 3)
-    torch.testing.assert_close(out.quaternion.norm(dim=1), torch.ones(B))
-    raw_q = head.rotation(feats[:, :, None]).view(B, CFG.num_classes, 4)
+    assert out.R.shape == (B, 3, 3) and out.offset.shape == (B, 3)
+    raw_r = head.rotation(feats[:, :, None]).view(B, CFG.num_classes, width)
     raw_t = head.translation(feats[:, :, None]).view(B, CFG.num_classes, 3)
+    to_matrix = quaternion_to_matrix if rotation == "quaternion" else rotation_6d_to_matrix
     for b in range(B):
         k = int(cls[b]) - 1
-        torch.testing.assert_close(out.quaternion[b], raw_q[b, k] / raw_q[b, k].norm())
+        torch.testing.assert_close(out.R[b], to_matrix(raw_r[b, k]))
         torch.testing.assert_close(out.offset[b], raw_t[b, k])
     other = head(feats, cls % CFG.num_classes + 1)
     assert not torch.allclose(other.offset, out.offset)
 
 
 def test_pose_head_rejects_bad_class_ids_and_widths():
+    with pytest.raises(InputError, match="rotation"):
+        PoseHead(2 * N, CFG.pose_hidden, 6, "euler")
     head = PoseHead(2 * N, CFG.pose_hidden, 6)
     with pytest.raises(InputError, match=r"1\.\.6"):
         head(torch.randn(2, 2 * N), torch.tensor([0, 3]))

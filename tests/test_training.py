@@ -137,6 +137,35 @@ def test_resume_refuses_another_config_and_a_used_folder(data, tmp_path):
         train(tiny(data), tmp_path / "empty", resume=True, progress=False)
 
 
+def test_init_starts_a_later_stage_from_another_runs_weights(data, tmp_path):
+    first = tmp_path / "stage1_only"
+    train(tiny(data, "schedule.stage2=0", "schedule.stage3=0"), first, progress=False)
+    s1 = state(first / "stage1.pt")
+    # the pose stage alone, with another rotation output: stage 1's tensors come over, the
+    # pose head's last rotation layer (4 -> 6 numbers per class) keeps its initialisation
+    out = tmp_path / "pose"
+    cfg = tiny(data, "schedule.stage1=0", "schedule.stage3=0", "model.rotation=6d")
+    result = train(cfg, out, progress=False, init=first / "stage1.pt")
+    assert result["step"] == 6  # stage 2 only
+    after = load_checkpoint(out / "model.pt")
+    assert after["init"] == str(first / "stage1.pt")
+    frozen = [k for k in s1 if k.startswith(("vae.", "decoder.", "rgbd_encoder."))]
+    assert frozen
+    for k in frozen:  # stage 1's modules were loaded and stay frozen in stage 2
+        torch.testing.assert_close(after["model"][k], s1[k], rtol=0, atol=0, msg=k)
+    last = max(
+        (k for k in after["model"] if k.startswith("pose_head.rotation.")),
+        key=lambda k: int(k.split(".")[2]),
+    )
+    assert after["model"][last].shape[0] == 6 * 6  # 6 classes, 6 numbers each
+    with pytest.raises(InputError, match="--init starts a new run"):
+        train(cfg, out, resume=True, progress=False, init=first / "stage1.pt")
+    with pytest.raises(InputError, match="categories"):
+        train(tiny(data, "data.categories=mug"), tmp_path / "x", init=first / "stage1.pt")
+    with pytest.raises(InputError, match="not found"):
+        train(cfg, tmp_path / "y", progress=False, init=tmp_path / "missing.pt")
+
+
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(data, tmp_path, monkeypatch):
     from cass.models import CassNet
 

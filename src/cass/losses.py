@@ -17,10 +17,12 @@ from torch import Tensor
 from cass.errors import InputError
 
 __all__ = [
+    "box_extent_loss",
     "chamfer_distance",
     "kl_divergence",
     "pose_loss",
     "quaternion_to_matrix",
+    "rotation_6d_to_matrix",
     "rotation_loss",
     "squared_distances",
 ]
@@ -88,6 +90,34 @@ def chamfer_distance(x: Tensor, y: Tensor) -> Tensor:
         x, y = _full_precision(x, y)
         d2 = squared_distances(x, y)
     return d2.min(dim=2).values.mean(dim=1) + d2.min(dim=1).values.mean(dim=1)
+
+
+def box_extent_loss(x: Tensor, y: Tensor) -> Tensor:
+    """Squared distance between the axis-aligned boxes of two clouds, summed over the 6 faces.
+
+    The size CASS reports is the box of the reconstruction, which a few stray points can
+    inflate at almost no Chamfer cost (4 of 500 points 2.5 cm out add ~5e-6 m^2). This term
+    puts the box itself in the loss; its gradient reaches only each axis's extreme points.
+
+    Args:
+        x: ``(B, N, 3)`` reconstructed clouds.
+        y: ``(B, M, 3)`` target clouds.
+
+    Returns:
+        ``(B,)`` ``sum_axes (max x - max y)^2 + (min x - min y)^2`` (m^2 for metric clouds).
+    """
+    _check_cloud(x, "box_extent_loss x")
+    _check_cloud(y, "box_extent_loss y")
+    if x.shape[0] != y.shape[0] or x.shape[1] == 0 or y.shape[1] == 0:
+        raise InputError(
+            f"box_extent_loss: expected (B, N, 3) and (B, M, 3) with the same B and N, M > 0, "
+            f"got {tuple(x.shape)} and {tuple(y.shape)}"
+        )
+    with _no_autocast(x):
+        x, y = _full_precision(x, y)
+        hi = (x.amax(dim=1) - y.amax(dim=1)).square()
+        lo = (x.amin(dim=1) - y.amin(dim=1)).square()
+    return (hi + lo).sum(dim=1)
 
 
 def kl_divergence(mu: Tensor, logvar: Tensor) -> Tensor:
@@ -230,3 +260,25 @@ def quaternion_to_matrix(q: Tensor) -> Tensor:
         1 - s * (x * x + y * y),
     ]
     return torch.stack(m, dim=-1).reshape(*q.shape[:-1], 3, 3)
+
+
+def rotation_6d_to_matrix(d6: Tensor) -> Tensor:
+    """The continuous 6D rotation representation (Zhou et al., CVPR 2019) to matrices.
+
+    The first three numbers give the y axis (the symmetry axis of the symmetric
+    categories, so its prediction is not bent by the other axis), the last three the x axis
+    after Gram-Schmidt against y; z = x cross y.
+
+    Args:
+        d6: ``(..., 6)`` unnormalised ``(y_raw, x_raw)``; the two must not be parallel.
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrices with columns ``(x, y, z)``.
+    """
+    if d6.shape[-1:] != (6,):
+        raise InputError(f"rotation_6d_to_matrix: expected shape (..., 6), got {tuple(d6.shape)}")
+    y = d6[..., :3] / _safe_norm(d6[..., :3]).unsqueeze(-1)
+    x = d6[..., 3:] - (d6[..., 3:] * y).sum(-1, keepdim=True) * y
+    x = x / _safe_norm(x).unsqueeze(-1)
+    z = torch.cross(x, y, dim=-1)
+    return torch.stack([x, y, z], dim=-1)

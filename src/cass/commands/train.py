@@ -16,6 +16,13 @@ def add_parser(sub) -> None:
     p.add_argument("--data", required=True, help="dataset root (cass generate output or NOCS)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, logs, plots)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    p.add_argument(
+        "--init",
+        default=None,
+        metavar="CKPT",
+        help="start a new run from a checkpoint's weights (matching names and shapes), or "
+        "'bundled' for the shipped model; e.g. with --set schedule.stage1=0",
+    )
     add_set_argument(p, "--set optim.lr=3e-4 --set model.latent_dim=128 --set schedule.stage1=2000")
     p.add_argument("--no-val", action="store_true", help="skip validation on the val split")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -28,11 +35,21 @@ def run(args) -> int:
     from cass.training.validate import make_validator
 
     cfg = load_config(args.config, [f"data.root={args.data}", *args.overrides])
+    init = args.init
+    if init == "bundled":
+        from cass.pretrained import model_path
+
+        init = model_path()
     _, model_config = build_model(cfg)
     validate = None if args.no_val else make_validator(cfg, model_config, select_device(cfg.device))
     try:
         result = train(
-            cfg, args.out, resume=args.resume, progress=not args.quiet, validate_fn=validate
+            cfg,
+            args.out,
+            resume=args.resume,
+            progress=not args.quiet,
+            validate_fn=validate,
+            init=init,
         )
     except TrainingError as exc:
         from cass.errors import InputError

@@ -62,6 +62,8 @@ __all__ = [
 
 CACHE_VERSION = 1
 DEFAULT_CONTEXT = 1.25  # window side over crop side: room for crop jitter of ~10%
+# what reading a damaged or truncated .npz shard raises
+_READ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 MANIFEST = "cache.json"
 _SMALL = ("origin", "image_size", "K", "tight", "class_id", "instance_id", "handle")
 _GT = ("R", "t", "size")
@@ -163,7 +165,7 @@ def _shard_ok(path: Path, fingerprint: str, frames: list[int]) -> bool:
                 and str(z["fingerprint"]) == fingerprint
                 and z["frames"].tolist() == list(frames)
             )
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error):
+    except _READ_ERRORS:
         return False
 
 
@@ -328,6 +330,14 @@ class InstanceCache:
             z.close()
         self._open.clear()
 
+    def _corrupt(self, k: int, path: Path, exc: Exception) -> InputError:
+        """Forget the open shard ``k`` and describe its damage."""
+        self._open.pop(k, None)
+        return InputError(
+            f"{path}: corrupt instance-cache shard ({exc}); delete it and run "
+            "build_instance_cache again (it rewrites only missing shards)"
+        )
+
     def _shard(self, k: int):
         """The open shard ``k`` and its small arrays (per process: forked workers reopen)."""
         if self._pid != os.getpid():  # never share a parent's file handles
@@ -350,12 +360,8 @@ class InstanceCache:
                 self._meta[k] = (small, slots)
         except FileNotFoundError:
             raise InputError(f"{path}: instance-cache shard missing; rebuild the cache") from None
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-            self._open.pop(k, None)
-            raise InputError(
-                f"{path}: corrupt instance-cache shard ({exc}); delete it and run "
-                "build_instance_cache again (it rewrites only missing shards)"
-            ) from None
+        except _READ_ERRORS as exc:
+            raise self._corrupt(k, path, exc) from None
         return z, self._meta[k]
 
     def window(self, frame: int, row: int) -> InstanceWindow:
@@ -371,12 +377,8 @@ class InstanceCache:
             depth = _decode(z[f"depth_{j}"], cv2.IMREAD_UNCHANGED)
             mask = _decode(z[f"mask_{j}"], cv2.IMREAD_UNCHANGED).astype(bool)
             model = z[f"model_{j}"]
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-            self._open.pop(k, None)
-            raise InputError(
-                f"{path}: corrupt instance-cache shard ({exc}); delete it and run "
-                "build_instance_cache again (it rewrites only missing shards)"
-            ) from None
+        except _READ_ERRORS as exc:
+            raise self._corrupt(k, path, exc) from None
         if (
             depth.dtype != np.uint16
             or color.dtype != np.uint8

@@ -356,8 +356,15 @@ class MixedBatchLoader:
         return self.sampler.batch(iteration)
 
     def close(self) -> None:
-        """Stop the worker processes (a later ``next`` starts them again)."""
-        self._it = None
+        """Stop the worker processes now (a later ``next`` starts them again).
+
+        Dropping the iterator alone leaves the shutdown to garbage collection, which can
+        run while the interpreter tears down and warn from ``__del__``.
+        """
+        it, self._it = self._it, None
+        shutdown = getattr(it, "_shutdown_workers", None)  # what the iterator's __del__ calls
+        if shutdown is not None:
+            shutdown()
 
     def state_dict(self) -> dict:
         """Plain-int state: the next iteration, the streams' epoch and position, and what

@@ -7,7 +7,7 @@ Data flow (paper sections 3.1-3.3)::
     rgb, choose, points --RGBDEncoder-----------> z_vf --+
     rgb, choose --PhotometricFeature--> F_pho                     (separate CNN)
     points - centroid --PointNet(shared, or separate: no_dm)--> F_geo
-    [F_vf, F_pho, F_geo] --PoseHead--> quaternion, offset;  t = centroid + offset
+    [F_vf, F_pho, F_geo] --PoseHead--> R, offset;  t = centroid + offset
 
 Training runs in three stages (paper 3.4): 1 trains the VAE, decoder and RGB-D encoder on
 L_CASS; 2 freezes them and trains F_pho's CNN and the pose head on L_pose; 3 fine-tunes
@@ -24,7 +24,7 @@ import torch
 from torch import Tensor, nn
 
 from cass.errors import InputError
-from cass.losses import chamfer_distance, pose_loss, quaternion_to_matrix, rotation_loss
+from cass.losses import box_extent_loss, chamfer_distance, pose_loss, rotation_loss
 from cass.models.batch import KEYS_PREDICT, KEYS_SHAPES, KEYS_STAGE, check_batch
 from cass.models.config import ModelConfig
 from cass.models.folding import FoldingDecoder
@@ -40,7 +40,6 @@ STAGES = (1, 2, 3)
 
 
 class _Pose(NamedTuple):
-    quaternion: Tensor  # (B, 4)
     R: Tensor  # (B, 3, 3)
     t: Tensor  # (B, 3)
 
@@ -88,7 +87,7 @@ class CassNet(nn.Module):
         )
         self.pho_feature = PhotometricFeature(n, cfg.pose_pho_channels, cfg.cnn_dims)
         self.geo_encoder = PointNetEncoder(cfg.pointnet_dims, n, cfg.pool) if cfg.no_dm else None
-        self.pose_head = PoseHead(cfg.feature_dims, cfg.pose_hidden, cfg.num_classes)
+        self.pose_head = PoseHead(cfg.feature_dims, cfg.pose_hidden, cfg.num_classes, cfg.rotation)
         self._stage: int | None = None
 
     # ------------------------------------------------------------------ stages
@@ -158,15 +157,18 @@ class CassNet(nn.Module):
     def forward(self, batch: dict[str, Tensor], stage: int) -> dict[str, Tensor]:
         """Training forward: the losses of a stage.
 
-        Stage 1: ``loss = cass``, L_CASS = ``cd_3d + cd_rgbd + kl_weight * kl`` (with
-        ``no_bm``: ``cd_3d + kl_weight * kl + code_weight * code_l2``). Stage 2:
+        Stage 1: ``loss = cass``, L_CASS = ``cd_3d + cd_rgbd + kl_weight * kl +
+        box_weight * box`` (with ``no_bm``: ``cd_3d + kl_weight * kl + box_weight * box +
+        code_weight * code_l2``). Stage 2:
         ``loss = pose``. Stage 3: ``loss = cass + pose_weight * pose``.
 
         ``cd_3d``: Chamfer (m^2) between ``shapes`` and their reconstruction (0 without
         shapes); ``cd_rgbd``: between the reconstruction from the RGB-D code and
         ``model_points`` (0 without the RGB-D half; a diagnostic only with ``no_bm``);
         ``kl``: KL of the mixed batch's posteriors, summed over channels, mean over the
-        B3 + B rows (only the shapes' with ``no_bm``; 0 with ``no_vae``); ``code_l2``:
+        B3 + B rows (only the shapes' with ``no_bm``; 0 with ``no_vae``); ``box``:
+        :func:`box_extent_loss` of every trained reconstruction against its target, mean
+        over the rows (m^2); ``code_l2``:
         with ``no_bm``, squared L2 distance summed over channels between the RGB-D code
         and the detached 3D code of ``model_points``; ``pose``: mean ADD / ADD-S (m) with
         ``model_points``, plus ``rot_weight * rot`` (``rot``: :func:`rotation_loss`);
@@ -249,9 +251,11 @@ class CassNet(nn.Module):
             recon = self.decoder(torch.cat([lat.code for lat in lats]))
             cd_3d = chamfer_distance(recon[:n3], shapes).mean() if n3 else zero
             cd_rgbd = chamfer_distance(recon[n3:], model_points).mean() if rgbd else zero
+            targets = [c for c, lat in ((shapes, shape_lat), (model_points, rgbd)) if lat]
+            box = box_extent_loss(recon, torch.cat(targets)).mean()
             kl = _mixed_kl(lats)
-            cass = cd_3d + cd_rgbd + cfg.kl_weight * kl
-            return {"cass": cass, "cd_3d": cd_3d, "cd_rgbd": cd_rgbd, "kl": kl}
+            cass = cd_3d + cd_rgbd + cfg.kl_weight * kl + cfg.box_weight * box
+            return {"cass": cass, "cd_3d": cd_3d, "cd_rgbd": cd_rgbd, "kl": kl, "box": box}
         # no_bm: correspondence-based projection of the RGB-D code onto the 3D code
         cd_rgbd, code_l2 = zero, zero
         if rgbd is not None:
@@ -259,12 +263,21 @@ class CassNet(nn.Module):
                 target = self.vae(model_points).mu
                 cd_rgbd = chamfer_distance(self.decoder(rgbd.mu), model_points).mean()
             code_l2 = (rgbd.mu - target).square().sum(dim=1).mean()
-        cd_3d, kl = zero, zero
+        cd_3d, kl, box = zero, zero, zero
         if shape_lat is not None:
-            cd_3d = chamfer_distance(self.decoder(shape_lat.code), shapes).mean()
+            recon = self.decoder(shape_lat.code)
+            cd_3d = chamfer_distance(recon, shapes).mean()
+            box = box_extent_loss(recon, shapes).mean()
             kl = shape_lat.kl()
-        cass = cd_3d + cfg.kl_weight * kl + cfg.code_weight * code_l2
-        return {"cass": cass, "cd_3d": cd_3d, "cd_rgbd": cd_rgbd, "kl": kl, "code_l2": code_l2}
+        cass = cd_3d + cfg.kl_weight * kl + cfg.box_weight * box + cfg.code_weight * code_l2
+        return {
+            "cass": cass,
+            "cd_3d": cd_3d,
+            "cd_rgbd": cd_rgbd,
+            "kl": kl,
+            "box": box,
+            "code_l2": code_l2,
+        }
 
     def _pose(self, batch: dict[str, Tensor], rgbd: Latent | None) -> _Pose:
         points = batch["points"]
@@ -273,7 +286,7 @@ class CassNet(nn.Module):
         feats.append(self.pho_feature(batch["rgb"], batch["choose"]))
         feats.append(self.geometry_encoder(points - centroid.unsqueeze(1)))
         head = self.pose_head(torch.cat(feats, dim=1), batch["class_id"])
-        return _Pose(head.quaternion, quaternion_to_matrix(head.quaternion), centroid + head.offset)
+        return _Pose(head.R, centroid + head.offset)
 
     # ------------------------------------------------------------------ inference
 
@@ -287,8 +300,8 @@ class CassNet(nn.Module):
 
         Returns:
             ``"R"`` ``(B, 3, 3)`` object-to-camera rotation; ``"t"`` ``(B, 3)`` translation,
-            metres, camera frame; ``"quaternion"`` ``(B, 4)`` unit ``(w, x, y, z)``;
-            ``"recon"`` ``(B, M, 3)`` canonical metric cloud decoded from the RGB-D code;
+            metres, camera frame; ``"recon"`` ``(B, M, 3)`` canonical metric cloud decoded
+            from the RGB-D code;
             ``"size"`` ``(B, 3)`` its axis-aligned extent ``max - min`` per axis (the
             release reports ``2 * max|x|``, which equals it only for a cloud centred on
             its box); ``"code"`` ``(B, N)`` the CASS code (posterior mean).
@@ -300,7 +313,6 @@ class CassNet(nn.Module):
         return {
             "R": pose.R,
             "t": pose.t,
-            "quaternion": pose.quaternion,
             "recon": recon,
             "size": recon.amax(dim=1) - recon.amin(dim=1),
             "code": rgbd.mu,

@@ -22,10 +22,11 @@ from typing import Any
 
 from cass.errors import InputError
 
-__all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS"]
+__all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS", "ROTATIONS"]
 
 TEMPLATES = ("ellipsoid", "sphere")
 POOLS = ("mean", "max")
+ROTATIONS = ("quaternion", "6d")
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,10 @@ class ModelConfig:
         template_axes: the ellipsoid's semi-axes (x, y, z); a unit-scale input, not metres.
         pose_hidden: hidden widths of the rotation and of the translation branch of the
             pose head (release 640, 256, 128).
+        rotation: the pose head's rotation output, ``"quaternion"`` (the paper) or ``"6d"``
+            (Zhou et al.'s continuous representation, our choice for ``cpu``): on frozen
+            stage-1 features of the ``cpu`` preset, a head trained for 3,000 steps at batch
+            32 reached a 17.2 degree median test error with 6D against 22.7 with quaternions.
         num_classes: number of object classes; class ids are ``1..num_classes``.
         kl_weight: beta, the weight of the KL term in L_CASS. Chamfer is in square metres
             and the KL in nats summed over channels, so beta is small. A short experiment
@@ -66,6 +71,11 @@ class ModelConfig:
         logvar_init: initial bias of the log-variance heads: -4 (sigma ~0.14) rather than
             0, whose unit-variance samples drown the code early on (same experiment at
             beta 1e-6: 3.4e-4 m^2 with 0 instead of 2.0e-4).
+        box_weight: weight of :func:`cass.losses.box_extent_loss` in L_CASS (our addition;
+            0 gives the paper's loss). The size is the box of the reconstruction, and
+            Chamfer alone left a few points of each pole of the template 2-3 cm outside the
+            shape: the bundled model of session 2 (``box_weight`` 0) reconstructed test
+            cans 20 cm tall for 12.8 cm (median), an error the box term targets directly.
         pose_weight: weight of L_pose in the stage-3 sum L_CASS + pose_weight * L_pose.
         rot_weight: weight of a direct rotation term added to L_pose (our addition; 0 gives
             the paper's loss): squared Frobenius distance of the rotation matrices, or of
@@ -94,9 +104,11 @@ class ModelConfig:
     template: str = "ellipsoid"
     template_axes: tuple[float, float, float] = (1.0, 0.75, 0.5)
     pose_hidden: tuple[int, ...] = (640, 256, 128)
+    rotation: str = "quaternion"
     num_classes: int = 6
     kl_weight: float = 1e-6
     logvar_init: float = -4.0
+    box_weight: float = 0.0
     pose_weight: float = 1.0
     rot_weight: float = 0.05
     code_weight: float = 1.0
@@ -128,11 +140,16 @@ class ModelConfig:
                 f"model config key 'template': expected one of {list(TEMPLATES)}, got "
                 f"{self.template!r}"
             )
+        if self.rotation not in ROTATIONS:
+            raise InputError(
+                f"model config key 'rotation': expected one of {list(ROTATIONS)}, got "
+                f"{self.rotation!r}"
+            )
         if self.pool not in POOLS:
             raise InputError(
                 f"model config key 'pool': expected one of {list(POOLS)}, got {self.pool!r}"
             )
-        for name in ("kl_weight", "pose_weight", "rot_weight", "code_weight"):
+        for name in ("kl_weight", "box_weight", "pose_weight", "rot_weight", "code_weight"):
             if getattr(self, name) < 0:
                 raise InputError(f"model config key {name!r}: expected >= 0")
 
@@ -249,6 +266,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "pointnet_dims": [32, 64, 128, 256],
         "decoder_hidden": 256,
         "pose_hidden": [320, 128, 64],
+        "rotation": "6d",
+        "box_weight": 1.0,
     },
     "paper": {
         "latent_dim": 1024,

@@ -1,11 +1,13 @@
-"""The pose head: [F_vf, F_pho, F_geo] -> per-class quaternion and translation offset.
+"""The pose head: [F_vf, F_pho, F_geo] -> per-class rotation and translation offset.
 
 Two branches of 1D convolutions with kernel 1 (on a length-1 sequence, i.e. per-instance
 fully connected layers) with ReLU, one for the rotation and one for the translation, as in
 DenseFusion's and the CASS release's pose heads. Each branch outputs one prediction per
-class (``num_classes * 4`` and ``num_classes * 3`` channels) and the row's class selects
-its own. The branches have no BatchNorm: the release's (DenseFusion's) head has none, and
-a per-instance BatchNorm would fail to train on a batch of one.
+class (``num_classes * 4`` or ``* 6``, and ``num_classes * 3`` channels) and the row's
+class selects its own. The rotation is a unit quaternion (the paper and the release) or
+the continuous 6D representation of Zhou et al. (``rotation="6d"``). The branches have no
+BatchNorm: the release's (DenseFusion's) head has none, and a per-instance BatchNorm would
+fail to train on a batch of one.
 """
 
 from __future__ import annotations
@@ -17,19 +19,23 @@ import torch
 from torch import Tensor, nn
 
 from cass.errors import InputError
+from cass.losses import quaternion_to_matrix, rotation_6d_to_matrix
+from cass.models.config import ROTATIONS
 
 __all__ = ["PoseHead", "PoseOutput"]
+
+_WIDTH = {"quaternion": 4, "6d": 6}  # numbers per class of each of ROTATIONS
 
 
 class PoseOutput(NamedTuple):
     """The pose head's output.
 
     Attributes:
-        quaternion: ``(B, 4)`` unit quaternions ``(w, x, y, z)`` (sign not normalised).
+        R: ``(B, 3, 3)`` object-to-camera rotations.
         offset: ``(B, 3)`` translation relative to the observed patch's centroid, metres.
     """
 
-    quaternion: Tensor
+    R: Tensor
     offset: Tensor
 
 
@@ -50,17 +56,25 @@ class PoseHead(nn.Module):
         in_dim: F, the feature width (3N, or 2N for the ``no_cass`` ablation).
         hidden: hidden widths of each branch (release 640, 256, 128).
         num_classes: K; class ids are ``1..K``.
+        rotation: ``"quaternion"`` or ``"6d"``.
 
     Shapes:
         ``forward(features, class_id)``: ``(B, F)``, ``(B,)`` long -> :class:`PoseOutput`
-        with ``(B, 4)`` and ``(B, 3)``.
+        with ``(B, 3, 3)`` and ``(B, 3)``.
     """
 
-    def __init__(self, in_dim: int, hidden: Sequence[int], num_classes: int) -> None:
+    def __init__(
+        self, in_dim: int, hidden: Sequence[int], num_classes: int, rotation: str = "quaternion"
+    ) -> None:
         super().__init__()
+        if rotation not in ROTATIONS:
+            raise InputError(
+                f"PoseHead rotation: expected one of {list(ROTATIONS)}, got {rotation!r}"
+            )
         self.in_dim = int(in_dim)
         self.num_classes = int(num_classes)
-        self.rotation = _branch(in_dim, hidden, 4 * num_classes)
+        self.representation = rotation
+        self.rotation = _branch(in_dim, hidden, _WIDTH[rotation] * num_classes)
         self.translation = _branch(in_dim, hidden, 3 * num_classes)
 
     def forward(self, features: Tensor, class_id: Tensor) -> PoseOutput:
@@ -71,7 +85,7 @@ class PoseHead(nn.Module):
             class_id: ``(B,)`` long class ids in ``1..num_classes``.
 
         Returns:
-            :class:`PoseOutput`: unit quaternion ``(B, 4)`` and offset ``(B, 3)``.
+            :class:`PoseOutput`: rotation ``(B, 3, 3)`` and offset ``(B, 3)``.
         """
         B = features.shape[0]
         if features.ndim != 2 or features.shape[1] != self.in_dim:
@@ -92,7 +106,9 @@ class PoseHead(nn.Module):
         x = features.unsqueeze(2)  # (B, F, 1)
         rows = torch.arange(B, device=features.device)
         k = class_id - 1
-        q = self.rotation(x).view(B, self.num_classes, 4)[rows, k]
+        raw = self.rotation(x).view(B, self.num_classes, -1)[rows, k]
         offset = self.translation(x).view(B, self.num_classes, 3)[rows, k]
-        q = q / q.norm(dim=1, keepdim=True).clamp_min(1e-8)
-        return PoseOutput(q, offset)
+        if self.representation == "6d":
+            return PoseOutput(rotation_6d_to_matrix(raw), offset)
+        q = raw / raw.norm(dim=1, keepdim=True).clamp_min(1e-8)
+        return PoseOutput(quaternion_to_matrix(q), offset)

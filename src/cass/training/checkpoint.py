@@ -24,6 +24,8 @@ __all__ = [
     "set_rng_state",
     "git_commit",
     "check_compatible",
+    "normalized_model_config",
+    "init_from_checkpoint",
 ]
 
 FORMAT = "cass-checkpoint-v1"
@@ -84,9 +86,16 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
     return data
 
 
+def normalized_model_config(d: dict) -> dict:
+    """A stored model config with the keys it predates filled with their defaults."""
+    from cass.models import ModelConfig
+
+    return ModelConfig.from_dict(d).to_dict()
+
+
 def check_compatible(ckpt: dict, model_config: dict, categories: list[str], path) -> None:
     """Refuse a checkpoint made for another model configuration or category list."""
-    theirs = ckpt.get("model_config", {})
+    theirs = normalized_model_config(ckpt.get("model_config", {}))
     diff = sorted(
         k for k in set(theirs) | set(model_config) if theirs.get(k) != model_config.get(k)
     )
@@ -101,3 +110,40 @@ def check_compatible(ckpt: dict, model_config: dict, categories: list[str], path
             f"checkpoint {path} was made for categories {ckpt.get('categories')}, "
             f"this run uses {list(categories)}"
         )
+
+
+def init_from_checkpoint(net: torch.nn.Module, path: str | Path, categories: list[str]) -> dict:
+    """Warm start: copy every tensor of a checkpoint's model whose name and shape match.
+
+    For fine-tuning a trained model with another loss or schedule, or starting a later
+    stage from an earlier run's weights. Tensors the checkpoint lacks or holds with
+    another shape (e.g. a pose head with another rotation output) keep their
+    initialisation.
+
+    Args:
+        net: the network to fill (its current state is the fallback).
+        path: a cass checkpoint (training checkpoint, ``stage<k>.pt``, ``model.pt``).
+        categories: this run's category names; the checkpoint's must be the same.
+
+    Returns:
+        ``{"loaded": [names], "skipped": [names]}``.
+
+    Raises:
+        InputError: on an unreadable file or another category list.
+    """
+    ckpt = load_checkpoint(path)
+    if list(ckpt.get("categories", [])) != list(categories):
+        raise InputError(
+            f"--init {path}: made for categories {ckpt.get('categories')}, this run uses "
+            f"{list(categories)}"
+        )
+    theirs = ckpt.get("model")
+    if not isinstance(theirs, dict):
+        raise InputError(f"--init {path}: the checkpoint holds no 'model' weights")
+    state = net.state_dict()
+    loaded = [k for k, v in state.items() if k in theirs and theirs[k].shape == v.shape]
+    if not loaded:
+        raise InputError(f"--init {path}: no tensor matches this model in name and shape")
+    state.update({k: theirs[k] for k in loaded})
+    net.load_state_dict(state)
+    return {"loaded": loaded, "skipped": sorted(set(state) - set(loaded))}

@@ -27,6 +27,7 @@ from cass.training import distributed
 from cass.training.checkpoint import (
     check_compatible,
     git_commit,
+    init_from_checkpoint,
     load_checkpoint,
     rng_state,
     save_checkpoint,
@@ -141,6 +142,7 @@ class _Run:
         self.categories = [c.name for c in resolve(cfg.data.categories)]
         self.log = ScalarLog(out / "scalars.csv")
         self.step = 0  # global iteration count over all stages
+        self.init: str | None = None  # the --init checkpoint, recorded in every checkpoint
 
     @property
     def latest(self) -> Path:
@@ -175,6 +177,7 @@ class _Run:
             "model_config": model_config,
             "categories": self.categories,
             "git_commit": git_commit(),
+            "init": self.init,
         }
         save_checkpoint(path or self.latest, payload)
         self.log.truncate(self.step)
@@ -231,6 +234,7 @@ def train(
     progress: bool = True,
     step_hook: Callable[[int], None] | None = None,
     validate_fn=None,
+    init: str | Path | None = None,
 ) -> dict:
     """Run (or resume) the three training stages.
 
@@ -243,6 +247,9 @@ def train(
         step_hook: called with the global step after each iteration (tests, time limits).
         validate_fn: ``(net, step) -> dict of scalars``, run every ``val_every`` iterations
             and at the end of each stage on rank 0 (see :func:`cass.training.validate`).
+        init: a checkpoint to start a new run from (:func:`init_from_checkpoint`); stages
+            given 0 iterations are skipped, so ``schedule.stage1=0`` trains the pose on a
+            finished stage 1. Not with ``resume`` (the run's own checkpoint has the weights).
 
     Returns:
         ``{"step": global steps done, "last": {name: value} of the last logged losses}``.
@@ -258,6 +265,8 @@ def train(
         raise InputError(f"--out {out} already holds a run; add --resume or use another --out")
     if resume and not (out / "checkpoint.pt").is_file():
         raise InputError(f"--resume: no checkpoint in {out}")
+    if resume and init is not None:
+        raise InputError("--init starts a new run; --resume continues one (give one of them)")
     out.mkdir(parents=True, exist_ok=True)
 
     device = select_device(cfg.device, int(os.environ.get("LOCAL_RANK", 0)))
@@ -269,6 +278,14 @@ def train(
         torch.use_deterministic_algorithms(True, warn_only=True)
     run = _Run(cfg, out, info, device)
     net, model_config = build_model(cfg)
+    if init is not None:
+        warm = init_from_checkpoint(net, init, run.categories)
+        if info.is_main and warm["skipped"]:
+            print(
+                f"--init {init}: {len(warm['skipped'])} tensors keep their initialisation "
+                f"({', '.join(warm['skipped'][:6])}{', ...' if len(warm['skipped']) > 6 else ''})"
+            )
+        run.init = str(init)
     net.to(device)
     loader = _build_loader(cfg, model_config, info)
     if info.is_main:
@@ -282,6 +299,7 @@ def train(
         check_compatible(ckpt, model_config, run.categories, run.latest)
         net.load_state_dict(ckpt["model"])
         start_stage, start_iter, run.step = ckpt["stage"], ckpt["iteration"], ckpt["step"]
+        run.init = ckpt.get("init")
         loader.load_state_dict(ckpt["loader"])
         run.log.truncate(run.step)
 
@@ -387,7 +405,9 @@ def train(
                 "config": config_to_dict(cfg),
                 "git_commit": git_commit(),
                 "step": run.step,
+                "init": run.init,
             },
         )
+    loader.close()
     distributed.shutdown()
     return {"step": run.step, "last": {k: v for k, v in last.items() if math.isfinite(v)}}
