@@ -298,6 +298,14 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     bad[bad.index("--depth") + 1] = str(small)
     assert main(bad) == 2
     assert "10x10" in capsys.readouterr().err
+    # millimetres declared as metres: one warning, naming the file and the scale
+    metres = args.copy()
+    metres[metres.index("--out") + 1] = str(tmp_path / "predict_m")
+    with pytest.warns(DepthUnitWarning) as caught:
+        assert main([*metres, "--depth-scale", "1"]) == 0
+    units = [w for w in caught if issubclass(w.category, DepthUnitWarning)]
+    assert len(units) == 1
+    assert f"{frame}_depth.png (scale 1)" in str(units[0].message)
 
     res = tmp_path / "infer"
     assert (
