@@ -1,5 +1,7 @@
-# The bundled model's preset: 89 minutes of steps on one CPU thread (0.25 / 0.18 / 0.36 s per
-# iteration in stages 1 / 2 / 3 at batch 8 = 4 RGB-D instances + 4 shapes), see README.
+# The bundled model's preset (6D rotation output, box term; see ModelConfig.preset("cpu")).
+# At batch 8 = 4 RGB-D instances + 4 shapes, one CPU thread takes about 0.27 / 0.19 / 0.36 s
+# per iteration in stages 1 / 2 / 3, so this schedule is about 110 minutes of steps.
+# The README says how the bundled weights were made (a warm-started chain of these stages).
 # Override anything with --set, e.g. --set schedule.stage1=5000.
 model_preset: cpu
 seed: 0
@@ -13,7 +15,7 @@ data:
   val_instances: 200
 schedule:
   stage1: 9000
-  stage2: 11000
+  stage2: 16000
   stage3: 3000
   batch_size: 8
   log_every: 50
@@ -21,5 +23,5 @@ schedule:
   checkpoint_every: 500
 optim:
   lr: 0.0003
-  decay_every: 8000
+  decay_every: 12000
   stage3_lr_scale: 0.1

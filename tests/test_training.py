@@ -283,3 +283,21 @@ def test_trained_model_scored_on_a_split_with_ground_truth_masks(data, tmp_path)
 
     again = json.loads((tmp_path / "m.json").read_text())["metrics"]["mean"]
     assert again == report.metrics["mean"]
+
+
+def test_exported_weights_hold_what_inference_needs_and_load(data, tmp_path):
+    from cass.inference.estimator import Estimator
+    from cass.training.checkpoint import export_weights
+
+    out = tmp_path / "run"
+    train(tiny(data, "schedule.stage3=0"), out, progress=False)
+    dst = tmp_path / "weights.pt"
+    export_weights(out / "stage2.pt", dst)
+    small = load_checkpoint(dst)
+    assert {"optimizer", "rng", "loader", "scheduler"}.isdisjoint(small)
+    assert small["stage"] == 2 and small["source"]["file"] == "stage2.pt"
+    for k, v in state(out / "stage2.pt").items():
+        torch.testing.assert_close(small["model"][k], v, rtol=0, atol=0)
+    assert Estimator.from_checkpoint(dst, device="cpu").categories == small["categories"]
+    with pytest.raises(InputError, match="not found"):
+        export_weights(tmp_path / "missing.pt", tmp_path / "x.pt")
