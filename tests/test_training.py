@@ -287,7 +287,7 @@ def test_trained_model_scored_on_a_split_with_ground_truth_masks(data, tmp_path)
 
 def test_exported_weights_hold_what_inference_needs_and_load(data, tmp_path):
     from cass.inference.estimator import Estimator
-    from cass.training.checkpoint import export_weights
+    from cass.training.export import export_weights
 
     out = tmp_path / "run"
     train(tiny(data, "schedule.stage3=0"), out, progress=False)

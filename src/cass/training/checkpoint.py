@@ -26,11 +26,7 @@ __all__ = [
     "check_compatible",
     "normalized_model_config",
     "init_from_checkpoint",
-    "export_weights",
 ]
-
-# what inference needs; the optimiser, scheduler, RNG and loader states are left out
-EXPORT_KEYS = ("model", "model_config", "categories", "config", "git_commit", "step", "stage")
 
 FORMAT = "cass-checkpoint-v1"
 
@@ -151,30 +147,3 @@ def init_from_checkpoint(net: torch.nn.Module, path: str | Path, categories: lis
     state.update({k: theirs[k] for k in loaded})
     net.load_state_dict(state)
     return {"loaded": loaded, "skipped": sorted(set(state) - set(loaded))}
-
-
-def export_weights(src: str | Path, dst: str | Path) -> dict:
-    """Write the inference part of a checkpoint (weights, configs, provenance) to ``dst``.
-
-    How the bundled model was made: ``python -m cass.training.checkpoint SRC DST``.
-
-    Returns:
-        The written payload (without the format tag).
-    """
-    ckpt = load_checkpoint(src)
-    payload = {k: ckpt[k] for k in EXPORT_KEYS if k in ckpt}
-    payload["source"] = {"file": Path(src).name, "init": ckpt.get("init")}
-    save_checkpoint(dst, payload)
-    return payload
-
-
-if __name__ == "__main__":
-    import sys
-
-    if len(sys.argv) != 3:
-        sys.exit("usage: python -m cass.training.checkpoint SRC_CHECKPOINT DST_WEIGHTS")
-    try:
-        out = export_weights(sys.argv[1], sys.argv[2])
-    except InputError as exc:
-        sys.exit(str(exc))
-    print(f"{sys.argv[2]}: weights of {sys.argv[1]} (step {out.get('step')})")
