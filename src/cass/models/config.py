@@ -75,7 +75,9 @@ class ModelConfig:
             0 gives the paper's loss). The size is the box of the reconstruction, and
             Chamfer alone left a few points of each pole of the template 2-3 cm outside the
             shape: the bundled model of session 2 (``box_weight`` 0) reconstructed test
-            cans 20 cm tall for 12.8 cm (median), an error the box term targets directly.
+            cans 20 cm tall for 12.8 cm (median). Fine-tuning its stage 1 for 3,000
+            iterations at 1.0 cut the median worst-axis size error of the 609 test objects
+            from 6.8 to 2.8 cm (and the val CD from 0.75e-3 to 0.43e-3 m^2).
         pose_weight: weight of L_pose in the stage-3 sum L_CASS + pose_weight * L_pose.
         rot_weight: weight of a direct rotation term added to L_pose (our addition; 0 gives
             the paper's loss): squared Frobenius distance of the rotation matrices, or of
