@@ -251,7 +251,9 @@ class CassNet(nn.Module):
             recon = self.decoder(torch.cat([lat.code for lat in lats]))
             cd_3d = chamfer_distance(recon[:n3], shapes).mean() if n3 else zero
             cd_rgbd = chamfer_distance(recon[n3:], model_points).mean() if rgbd else zero
-            targets = [c for c, lat in ((shapes, shape_lat), (model_points, rgbd)) if lat]
+            targets = [
+                c for c, lat in ((shapes, shape_lat), (model_points, rgbd)) if lat is not None
+            ]
             box = box_extent_loss(recon, torch.cat(targets)).mean()
             kl = _mixed_kl(lats)
             cass = cd_3d + cd_rgbd + cfg.kl_weight * kl + cfg.box_weight * box
