@@ -186,3 +186,19 @@ def test_spawned_workers_give_the_same_batches(real):
     spawned.close()
     with pytest.raises(InputError, match="mp_context"):
         MixedBatchLoader(instances, shapes, mp_context="threads")
+
+
+def test_close_turns_a_worker_dying_on_shutdown_into_a_warning(real):
+    instances, shapes = real
+    loader = MixedBatchLoader(instances, shapes, batch_size=4, rgbd_per_batch=2, seed=1)
+    next(loader)
+
+    class DiesOnShutdown:
+        def _shutdown_workers(self):
+            raise RuntimeError("DataLoader worker (pid 1) is killed by signal: Aborted.")
+
+    loader._it = DiesOnShutdown()
+    with pytest.warns(RuntimeWarning, match="killed by signal.*Every batch"):
+        loader.close()
+    assert loader._it is None
+    assert next(loader)["rgb"].shape[0] == 2  # a later next starts again

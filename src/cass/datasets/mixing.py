@@ -363,8 +363,20 @@ class MixedBatchLoader:
         """
         it, self._it = self._it, None
         shutdown = getattr(it, "_shutdown_workers", None)  # what the iterator's __del__ calls
-        if shutdown is not None:
+        if shutdown is None:
+            return
+        try:
             shutdown()
+        except RuntimeError as exc:
+            # e.g. "worker killed by signal: Aborted": a forked worker can abort on its way
+            # out when the parent held a C++ thread pool (seen after in-process rendering).
+            # Every batch asked for was delivered, so nothing is lost; say so, go on.
+            warnings.warn(
+                f"MixedBatchLoader.close, stopping the workers: {exc} Every batch asked for "
+                "had been delivered.",
+                RuntimeWarning,
+                stacklevel=2,
+            )
 
     def state_dict(self) -> dict:
         """Plain-int state: the next iteration, the streams' epoch and position, and what
