@@ -35,6 +35,16 @@ def _check_cloud(t: Tensor, name: str) -> None:
         raise InputError(f"{name}: expected shape (B, N, 3), got {tuple(t.shape)}")
 
 
+def _check_cloud_pair(x: Tensor, y: Tensor, name: str) -> None:
+    _check_cloud(x, f"{name} x")
+    _check_cloud(y, f"{name} y")
+    if x.shape[0] != y.shape[0] or x.shape[1] == 0 or y.shape[1] == 0:
+        raise InputError(
+            f"{name}: expected (B, N, 3) and (B, M, 3) with the same B and N, M > 0, "
+            f"got {tuple(x.shape)} and {tuple(y.shape)}"
+        )
+
+
 def _full_precision(*tensors: Tensor) -> tuple[Tensor, ...]:
     # half-precision inputs (autocast) are upcast: squared metric distances need float32
     low = (torch.float16, torch.bfloat16)
@@ -79,13 +89,7 @@ def chamfer_distance(x: Tensor, y: Tensor) -> Tensor:
     Raises:
         InputError: on shapes other than ``(B, N, 3)`` / ``(B, M, 3)`` with equal ``B``.
     """
-    _check_cloud(x, "chamfer_distance x")
-    _check_cloud(y, "chamfer_distance y")
-    if x.shape[0] != y.shape[0] or x.shape[1] == 0 or y.shape[1] == 0:
-        raise InputError(
-            f"chamfer_distance: expected (B, N, 3) and (B, M, 3) with the same B and N, M > 0, "
-            f"got {tuple(x.shape)} and {tuple(y.shape)}"
-        )
+    _check_cloud_pair(x, y, "chamfer_distance")
     with _no_autocast(x):
         x, y = _full_precision(x, y)
         d2 = squared_distances(x, y)
@@ -106,13 +110,7 @@ def box_extent_loss(x: Tensor, y: Tensor) -> Tensor:
     Returns:
         ``(B,)`` ``sum_axes (max x - max y)^2 + (min x - min y)^2`` (m^2 for metric clouds).
     """
-    _check_cloud(x, "box_extent_loss x")
-    _check_cloud(y, "box_extent_loss y")
-    if x.shape[0] != y.shape[0] or x.shape[1] == 0 or y.shape[1] == 0:
-        raise InputError(
-            f"box_extent_loss: expected (B, N, 3) and (B, M, 3) with the same B and N, M > 0, "
-            f"got {tuple(x.shape)} and {tuple(y.shape)}"
-        )
+    _check_cloud_pair(x, y, "box_extent_loss")
     with _no_autocast(x):
         x, y = _full_precision(x, y)
         hi = (x.amax(dim=1) - y.amax(dim=1)).square()
