@@ -6,3 +6,17 @@ class InputError(ValueError):
 
     The message always names the offending file/key/argument and what was expected.
     """
+
+
+def check_known_keys(section: str, d: dict, cls: type) -> None:
+    """Refuse keys of a config mapping that the dataclass ``cls`` has no field for.
+
+    Raises:
+        InputError: ``"<section>: unknown key(s) [...]; expected some of [...]"``.
+    """
+    from dataclasses import fields
+
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise InputError(f"{section}: unknown key(s) {unknown}; expected some of {sorted(known)}")

@@ -19,12 +19,12 @@ None of them touches the ground truth (``R``, ``t``, ``size``, ``model_points``)
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import cv2
 import numpy as np
 
-from cass.errors import InputError
+from cass.errors import InputError, check_known_keys
 
 __all__ = ["AugmentConfig", "jitter_color", "depth_noise", "morph_mask", "jitter_crop"]
 
@@ -120,10 +120,7 @@ class AugmentConfig:
     @classmethod
     def from_dict(cls, d: dict) -> AugmentConfig:
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`InputError` naming them."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise InputError(f"augment: unknown key(s) {unknown}; expected some of {sorted(known)}")
+        check_known_keys("augment", d, cls)
         return cls(**d)
 
 

@@ -7,13 +7,13 @@ see identical pixels. Channels: RGB with the mean/std of :mod:`cass.datasets.ite
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import cv2
 import numpy as np
 
 from cass.datasets.item import RGB_MEAN, RGB_STD
-from cass.errors import InputError
+from cass.errors import InputError, check_known_keys
 
 __all__ = ["InputConfig", "resize_frame", "normalize_input", "input_size_for", "check_frame"]
 
@@ -48,10 +48,7 @@ class InputConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> InputConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise InputError(f"input: unknown key(s) {unknown}; expected some of {sorted(known)}")
+        check_known_keys("input", d, cls)
         return cls(**d)
 
 

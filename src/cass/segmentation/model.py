@@ -17,13 +17,13 @@ resamples to each skip's size).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from cass.errors import InputError
+from cass.errors import InputError, check_known_keys
 
 __all__ = ["NetConfig", "SegNet", "IN_CHANNELS", "fuse_batchnorm"]
 
@@ -65,10 +65,7 @@ class NetConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> NetConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise InputError(f"model: unknown key(s) {unknown}; expected some of {sorted(known)}")
+        check_known_keys("model", d, cls)
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         return cls(**d)
 

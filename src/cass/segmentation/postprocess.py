@@ -16,13 +16,13 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from cass.errors import InputError
+from cass.errors import InputError, check_known_keys
 
 __all__ = [
     "PostConfig",
@@ -64,10 +64,7 @@ class PostConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> PostConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise InputError(f"post: unknown key(s) {unknown}; expected some of {sorted(known)}")
+        check_known_keys("post", d, cls)
         return cls(**d)
 
 
