@@ -490,3 +490,16 @@ def test_loading_paths_share_no_state_across_pickling(root, tmp_path):
     clone = pickle.loads(pickle.dumps(ds))
     assert _equal(first, clone[0])
     assert Path(clone.cache.folder) == tmp_path / "train"
+
+
+def test_config_sections_name_their_unknown_keys():
+    from cass.segmentation.inputs import InputConfig
+    from cass.segmentation.model import NetConfig
+    from cass.segmentation.postprocess import PostConfig
+
+    assert AugmentConfig.from_dict(AugmentConfig().to_dict()) == AugmentConfig()
+    for cls, section in ((AugmentConfig, "augment"), (InputConfig, "input"), (PostConfig, "post")):
+        with pytest.raises(InputError, match=rf"^{section}: unknown key\(s\) \['colour'\]"):
+            cls.from_dict({"colour": True})
+    with pytest.raises(InputError, match=r"^model: unknown key\(s\) \['depth'\]"):
+        NetConfig.from_dict({"depth": 3})
