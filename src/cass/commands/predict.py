@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 from cass.commands._inference_args import add_model_arguments, apply_threads
 
 DESCRIPTION = """\
@@ -73,24 +71,23 @@ def run(args) -> int:
     from cass.inference import outputs
     from cass.inference.estimator import Estimator
     from cass.inference.images import read_depth, read_rgb
-    from cass.inference.inputs import (
-        DepthUnitWarning,
-        check_depth_units,
-        check_frame,
-        resolve_intrinsics,
-    )
+    from cass.inference.inputs import check_frame, resolve_intrinsics
     from cass.viz import write_rgb_png
 
     rgb = read_rgb(args.rgb)
     depth = read_depth(args.depth, args.depth_scale)
     rgb, depth = check_frame(rgb, depth, (f"--rgb {args.rgb}", f"--depth {args.depth}"))
-    check_depth_units(depth, f"--depth {args.depth} (scale {args.depth_scale:g})")
     intr = resolve_intrinsics(args.intrinsics, depth.shape[1], depth.shape[0])
     estimator = Estimator.from_checkpoint(args.checkpoint, device=args.device)
     detections = _detections(args.segmenter, rgb, depth, str(estimator.device))
-    with warnings.catch_warnings():  # said once above, with the file's name
-        warnings.simplefilter("ignore", DepthUnitWarning)
-        objects = estimator.predict(rgb, depth, intr, detections=detections, refine=args.refine)
+    objects = estimator.predict(
+        rgb,
+        depth,
+        intr,
+        detections=detections,
+        refine=args.refine,
+        depth_name=f"--depth {args.depth} (scale {args.depth_scale:g})",
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report = outputs.detections_json(

@@ -130,6 +130,7 @@ class Estimator:
         segmenter: Callable[[np.ndarray, np.ndarray], list[Detection]] | None = None,
         refine: str = "none",
         seed: int = 0,
+        depth_name: str = "depth",
     ) -> list[ObjectEstimate]:
         """Estimate every detected object of one frame.
 
@@ -143,6 +144,7 @@ class Estimator:
                 :class:`cass.segmentation.BuiltinSegmenter`.
             refine: ``"none"``, ``"icp"`` (rotation and translation) or ``"icp-scale"``.
             seed: seeds the choice of observed points (results are deterministic).
+            depth_name: how warnings name the depth (e.g. its file).
 
         Returns:
             One :class:`ObjectEstimate` per usable detection, in the detections' order.
@@ -154,7 +156,7 @@ class Estimator:
         intr = resolve_intrinsics(intrinsics, W, H)
         if refine not in REFINE_MODES:
             raise InputError(f"refine={refine!r}: expected one of {list(REFINE_MODES)}")
-        check_depth_units(depth)
+        check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:
                 raise InputError("predict: give detections or a segmenter")
