@@ -55,6 +55,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--out", metavar="REPORT_DIR", help="write report.md, metrics.json and ap_curves.png"
     )
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument(
+        "--object-errors",
+        action="store_true",
+        help="also print per-class medians of each ground truth's rotation, translation and "
+        "worst-axis size error against its best same-class prediction",
+    )
     p.add_argument("--quiet", action="store_true", help="do not print the table")
     p.set_defaults(func=run)
     return p
@@ -72,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the evaluation described by the parsed arguments."""
     from cass.evaluation.evaluator import EvaluationConfig, NocsEvaluator
     from cass.evaluation.io import find_result_files, load_result_file
+    from cass.evaluation.object_errors import median_errors, median_errors_markdown, object_errors
 
     config = EvaluationConfig(
         iou_mode=args.iou_mode,
@@ -81,12 +88,18 @@ def run(args: argparse.Namespace) -> int:
     )
     files = find_result_files(args.pred_dir)
     evaluator = NocsEvaluator(config)
+    rows = []
     for path in _progress(files, len(files), "evaluate"):
         for frame in load_result_file(path):
             evaluator.process(frame)
+            if args.object_errors:
+                rows += object_errors(frame)
     report = evaluator.evaluate()
     if not args.quiet:
         print(report.markdown(), end="")
+    if args.object_errors:
+        print("\n## Per-object errors\n")
+        print(median_errors_markdown(median_errors(rows)), end="")
     if args.out:
         written = report.write(args.out)
         print(f"report written to {written['markdown'].parent}", file=sys.stderr)

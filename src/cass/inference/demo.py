@@ -11,60 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
-from cass.evaluation.io import FrameResult, load_results
+from cass.evaluation.io import load_results
+from cass.evaluation.object_errors import object_errors
 
-__all__ = ["run_demo", "object_errors", "format_object_errors", "write_sheet"]
-
-
-def object_errors(frame: FrameResult) -> list[dict]:
-    """Each ground-truth object's best same-class prediction (by 3D IoU) and its errors.
-
-    Returns:
-        One row per ground truth: ``category``, ``iou`` (legacy IoU with the symmetry
-        rule, 0 if no prediction), ``rot_deg``, ``trans_cm`` (NaN when unmatched), and
-        ``size_err_cm``, the largest extent error.
-    """
-    from cass.categories import by_id, is_symmetric
-    from cass.evaluation.iou import symmetric_box_iou
-    from cass.evaluation.pose_error import pose_errors
-
-    rows = []
-    for g, cid in enumerate(frame.gt_class_ids):
-        sym = is_symmetric(int(cid), bool(frame.gt_handle_visible[g]))
-        row = {
-            "category": by_id(int(cid)).name,
-            "iou": 0.0,
-            "rot_deg": np.nan,
-            "trans_cm": np.nan,
-            "size_err_cm": np.nan,
-        }
-        cand = np.flatnonzero(frame.pred_class_ids == cid)
-        if len(cand):
-            k = len(cand)
-            ious = symmetric_box_iou(
-                frame.pred_RTs[cand],
-                frame.pred_scales[cand],
-                np.repeat(frame.gt_RTs[g : g + 1], k, 0),
-                np.repeat(frame.gt_scales[g : g + 1], k, 0),
-                np.full(k, sym),
-            )
-            best = cand[int(np.argmax(ious))]
-            err = pose_errors(
-                frame.pred_RTs[best : best + 1], frame.gt_RTs[g : g + 1], np.array([sym])
-            )
-            gs = frame.gt_scales[g] * np.cbrt(np.linalg.det(frame.gt_RTs[g, :3, :3]))
-            row.update(
-                iou=float(ious.max()),
-                rot_deg=float(err[0, 0]),
-                trans_cm=float(err[0, 1]),
-                size_err_cm=float(np.abs(frame.pred_scales[best] - gs).max() * 100),
-            )
-        rows.append(row)
-    return rows
+__all__ = ["run_demo", "format_object_errors", "write_sheet"]
 
 
 def format_object_errors(named_rows: list[tuple[str, list[dict]]]) -> str:
-    """A plain-text table of :func:`object_errors` rows, one block per frame."""
+    """A plain-text table of :func:`~cass.evaluation.object_errors.object_errors` rows,
+    one block per frame."""
     lines = [
         f"{'frame':18s} {'object':8s} {'IoU3D':>6s} {'rot(deg)':>9s} {'t(cm)':>7s} {'size(cm)':>9s}"
     ]
