@@ -43,7 +43,15 @@ def init(device: torch.device) -> DistInfo:
 
 
 def shutdown() -> None:
+    """Leave the process group once every rank has got here.
+
+    Without the barrier, a rank that finishes first (rank 0 still writes ``model.pt``) tears
+    down its gloo transport under the other's feet: the likely cause of the one fresh-clone
+    test run (of seven) in which a rank ended in ``terminate called without an active
+    exception`` (SIGABRT).
+    """
     if dist.is_available() and dist.is_initialized():
+        dist.barrier()
         dist.destroy_process_group()
 
 
