@@ -120,6 +120,23 @@ def test_ablation_structure():
     assert ae(batch_for(ae), 1)["kl"].item() == 0.0
 
 
+@pytest.mark.parametrize("no_dm", [False, True])
+def test_geo_pool_max_pools_f_geo_only(no_dm):
+    net = tiny(geo_pool="max", no_dm=no_dm).eval()
+    mean_net = tiny(no_dm=no_dm).eval()
+    mean_net.load_state_dict(net.state_dict())
+    batch = batch_for(net)
+    seen = []
+    net.pose_head.register_forward_hook(lambda m, args, out: seen.append(args[0]))
+    pred = net.predict(batch)
+    points = batch["points"]
+    expected = net.geometry_encoder(points - points.mean(1, keepdim=True), "max")
+    torch.testing.assert_close(seen[0][:, -net.cfg.latent_dim :], expected)
+    # the shape code (and so the reconstruction) still pools by the mean
+    torch.testing.assert_close(pred["recon"], mean_net.predict(batch)["recon"])
+    assert not torch.allclose(pred["R"], mean_net.predict(batch)["R"])
+
+
 def test_set_stage_freezes_batchnorm_statistics_and_survives_train():
     net = tiny()
     net.set_stage(2)

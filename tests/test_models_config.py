@@ -60,6 +60,7 @@ def test_unknown_key_is_named():
         ("template", "cube", "ellipsoid"),
         ("template_axes", [1.0, 0.0, 1.0], "positive"),
         ("pool", "sum", "mean"),
+        ("geo_pool", "sum", "mean"),
         ("kl_weight", -1.0, ">= 0"),
         ("kl_weight", True, "a number"),
     ],

@@ -62,6 +62,16 @@ def test_pointnet_mean_pool_is_order_invariant_and_rejects_bad_input():
         PointNetEncoder(CFG.pointnet_dims, 8, pool="sum")
 
 
+def test_pointnet_pool_argument_overrides_the_encoders_own():
+    enc = PointNetEncoder(CFG.pointnet_dims, 8, pool="mean").eval()
+    x = torch.randn(2, P, 3)
+    per_point = enc.mlp(x.transpose(1, 2))  # (B, C, P)
+    torch.testing.assert_close(enc(x), per_point.mean(2))
+    torch.testing.assert_close(enc(x, "max"), per_point.amax(2))
+    with pytest.raises(InputError, match="'mean' or 'max'"):
+        enc(x, "sum")
+
+
 @pytest.mark.parametrize("B", [1, 3])
 @pytest.mark.parametrize("template", ["ellipsoid", "sphere"])
 def test_folding_decoder_shapes(B, template):

@@ -6,7 +6,7 @@ Data flow (paper sections 3.1-3.3)::
                                                        +--FoldingDecoder--> recon (.,M,3)
     rgb, choose, points --RGBDEncoder-----------> z_vf --+
     rgb, choose --PhotometricFeature--> F_pho                     (separate CNN)
-    points - centroid --PointNet(shared, or separate: no_dm)--> F_geo
+    points - centroid --PointNet(shared, or separate: no_dm), geo_pool--> F_geo
     [F_vf, F_pho, F_geo] --PoseHead--> R, offset;  t = centroid + offset
 
 Training runs in three stages (paper 3.4): 1 trains the VAE, decoder and RGB-D encoder on
@@ -286,7 +286,7 @@ class CassNet(nn.Module):
         centroid = points.mean(dim=1)
         feats = [] if self.cfg.no_cass else [rgbd.mu]
         feats.append(self.pho_feature(batch["rgb"], batch["choose"]))
-        feats.append(self.geometry_encoder(points - centroid.unsqueeze(1)))
+        feats.append(self.geometry_encoder(points - centroid.unsqueeze(1), self.cfg.geo_pool))
         head = self.pose_head(torch.cat(feats, dim=1), batch["class_id"])
         return _Pose(head.R, centroid + head.offset)
 

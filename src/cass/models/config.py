@@ -53,6 +53,10 @@ class ModelConfig:
             256 = 2 * 128) and runs ``2 * l2 -> f2 -> ... -> latent_dim``. At least three.
         pool: how per-point features become a global one, ``"mean"`` (DenseFusion and the
             CASS release average-pool) or ``"max"`` (PointNet).
+        geo_pool: how F_geo pools its PointNet's per-point features, ``"mean"`` (the
+            release) or ``"max"``. The weights stay shared with the VAE encoder (unless
+            ``no_dm``); only the pooling differs. A mug's handle is 1-3% of its observed
+            points, and a mean hardly sees it.
         decoder_hidden: hidden width of each FoldingNet fold (paper 512).
         template: the decoder's fixed point set, ``"ellipsoid"`` (the paper) or ``"sphere"``.
         template_axes: the ellipsoid's semi-axes (x, y, z); a unit-scale input, not metres.
@@ -102,6 +106,7 @@ class ModelConfig:
     cnn_dims: tuple[int, ...] = (32, 64, 128, 256)
     pointnet_dims: tuple[int, ...] = (64, 128, 256, 512)
     pool: str = "mean"
+    geo_pool: str = "mean"
     decoder_hidden: int = 512
     template: str = "ellipsoid"
     template_axes: tuple[float, float, float] = (1.0, 0.75, 0.5)
@@ -147,10 +152,12 @@ class ModelConfig:
                 f"model config key 'rotation': expected one of {list(ROTATIONS)}, got "
                 f"{self.rotation!r}"
             )
-        if self.pool not in POOLS:
-            raise InputError(
-                f"model config key 'pool': expected one of {list(POOLS)}, got {self.pool!r}"
-            )
+        for name in ("pool", "geo_pool"):
+            if getattr(self, name) not in POOLS:
+                raise InputError(
+                    f"model config key {name!r}: expected one of {list(POOLS)}, got "
+                    f"{getattr(self, name)!r}"
+                )
         for name in ("kl_weight", "box_weight", "pose_weight", "rot_weight", "code_weight"):
             if getattr(self, name) < 0:
                 raise InputError(f"model config key {name!r}: expected >= 0")

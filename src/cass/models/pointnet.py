@@ -78,12 +78,14 @@ class PointNetEncoder(nn.Module):
         self.out_dim = int(out_dim)
         self.mlp = point_mlp(3, [*widths, out_dim])
 
-    def forward(self, points: Tensor) -> Tensor:
+    def forward(self, points: Tensor, pool: str | None = None) -> Tensor:
         """Encode clouds.
 
         Args:
             points: ``(B, P, 3)`` points (any frame; CASS feeds canonical shapes and
                 centred observed patches).
+            pool: ``"mean"`` or ``"max"`` for this call (F_geo may pool the shared
+                per-point features differently from the VAE); default the encoder's own.
 
         Returns:
             ``(B, C)`` pooled global features, ``C = out_dim``.
@@ -93,4 +95,4 @@ class PointNetEncoder(nn.Module):
                 f"PointNetEncoder: expected points of shape (B, P, 3), P > 0, got "
                 f"{tuple(points.shape)}"
             )
-        return pool_points(self.mlp(points.transpose(1, 2)), self.pool)
+        return pool_points(self.mlp(points.transpose(1, 2)), pool or self.pool)
