@@ -11,8 +11,9 @@ import torch
 from cass.datasets.generate import GenerateConfig, generate
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics
+from cass.models import ModelConfig
 from cass.training import TrainingError, load_config, train
-from cass.training.checkpoint import load_checkpoint
+from cass.training.checkpoint import describe_modules, load_checkpoint, normalized_model_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMALL = Intrinsics(577.5 / 4, 577.5 / 4, 79.5, 59.5, 160, 120)
@@ -135,6 +136,21 @@ def test_resume_refuses_another_config_and_a_used_folder(data, tmp_path):
         train(tiny(data, "model.latent_dim=40"), out, resume=True, progress=False)
     with pytest.raises(InputError, match="no checkpoint"):
         train(tiny(data), tmp_path / "empty", resume=True, progress=False)
+
+
+def test_stored_model_configs_gain_new_keys_and_name_the_file_on_unknown_ones():
+    old = ModelConfig.tiny().to_dict()
+    del old["geo_pool"]  # a checkpoint older than the key
+    assert normalized_model_config(old, "old.pt")["geo_pool"] == "mean"
+    with pytest.raises(InputError, match=r"checkpoint new\.pt: unknown model config key 'x'"):
+        normalized_model_config({**old, "x": 1}, "new.pt")
+
+
+def test_describe_modules_names_few_and_counts_many():
+    head = ["pose_head.rotation.6.weight", "pose_head.rotation.6.bias"]
+    assert describe_modules(head) == "pose_head.rotation.6"
+    geo = [f"geo_encoder.mlp.{i}.{p}" for i in range(5) for p in ("weight", "bias")]
+    assert describe_modules(geo + head) == "geo_encoder (10 tensors), pose_head (2 tensors)"
 
 
 def test_init_starts_a_later_stage_from_another_runs_weights(data, tmp_path):

@@ -25,6 +25,7 @@ __all__ = [
     "git_commit",
     "check_compatible",
     "normalized_model_config",
+    "describe_modules",
     "init_from_checkpoint",
 ]
 
@@ -86,16 +87,24 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
     return data
 
 
-def normalized_model_config(d: dict) -> dict:
-    """A stored model config with the keys it predates filled with their defaults."""
+def normalized_model_config(d: dict, path: str | Path = "checkpoint") -> dict:
+    """A stored model config with the keys it predates filled with their defaults.
+
+    Raises:
+        InputError: naming ``path``, on a key or value this cass does not know (e.g. a
+            checkpoint written by a newer version).
+    """
     from cass.models import ModelConfig
 
-    return ModelConfig.from_dict(d).to_dict()
+    try:
+        return ModelConfig.from_dict(d).to_dict()
+    except InputError as exc:
+        raise InputError(f"checkpoint {path}: {exc}") from None
 
 
 def check_compatible(ckpt: dict, model_config: dict, categories: list[str], path) -> None:
     """Refuse a checkpoint made for another model configuration or category list."""
-    theirs = normalized_model_config(ckpt.get("model_config", {}))
+    theirs = normalized_model_config(ckpt.get("model_config", {}), path)
     diff = sorted(
         k for k in set(theirs) | set(model_config) if theirs.get(k) != model_config.get(k)
     )
@@ -110,6 +119,22 @@ def check_compatible(ckpt: dict, model_config: dict, categories: list[str], path
             f"checkpoint {path} was made for categories {ckpt.get('categories')}, "
             f"this run uses {list(categories)}"
         )
+
+
+def describe_modules(names: list[str], most: int = 4) -> str:
+    """A short account of state-dict entries by module, for messages.
+
+    Up to ``most`` modules are named (``"pose_head.rotation.6"``); more are counted per
+    top-level module (``"geo_encoder (30 tensors)"``).
+    """
+    modules = sorted({n.rsplit(".", 1)[0] for n in names})
+    if len(modules) <= most:
+        return ", ".join(modules)
+    tops: dict[str, int] = {}
+    for n in names:
+        top = n.split(".", 1)[0]
+        tops[top] = tops.get(top, 0) + 1
+    return ", ".join(f"{t} ({c} tensors)" for t, c in sorted(tops.items()))
 
 
 def init_from_checkpoint(net: torch.nn.Module, path: str | Path, categories: list[str]) -> dict:

@@ -26,6 +26,7 @@ from cass.errors import InputError
 from cass.training import distributed
 from cass.training.checkpoint import (
     check_compatible,
+    describe_modules,
     git_commit,
     init_from_checkpoint,
     load_checkpoint,
@@ -282,8 +283,8 @@ def train(
         warm = init_from_checkpoint(net, init, run.categories)
         if info.is_main and warm["skipped"]:
             print(
-                f"--init {init}: {len(warm['skipped'])} tensors keep their initialisation "
-                f"({', '.join(warm['skipped'][:6])}{', ...' if len(warm['skipped']) > 6 else ''})"
+                f"--init {init}: {len(warm['skipped'])} tensors keep their initialisation: "
+                f"{describe_modules(warm['skipped'])}"
             )
         run.init = str(init)
     net.to(device)
