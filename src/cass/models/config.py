@@ -54,9 +54,13 @@ class ModelConfig:
         pool: how per-point features become a global one, ``"mean"`` (DenseFusion and the
             CASS release average-pool) or ``"max"`` (PointNet).
         geo_pool: how F_geo pools its PointNet's per-point features, ``"mean"`` (the
-            release) or ``"max"``. The weights stay shared with the VAE encoder (unless
-            ``no_dm``); only the pooling differs. A mug's handle is 1-3% of its observed
-            points, and a mean hardly sees it.
+            release; every preset) or ``"max"``. The weights stay shared with the VAE
+            encoder (unless ``no_dm``); only the pooling differs. A mug's handle is 1-3%
+            of its observed points, which a mean hardly sees. On ``cpu``, a max-pooled
+            stage 2 raised the test mugs' IoU50 from 31 to 47 with ground-truth masks,
+            but lost tilt precision on the symmetric classes, and with the builtin
+            segmenter's masks it was worse overall (a max also sees every stray
+            background point); the README has the figures.
         decoder_hidden: hidden width of each FoldingNet fold (paper 512).
         template: the decoder's fixed point set, ``"ellipsoid"`` (the paper) or ``"sphere"``.
         template_axes: the ellipsoid's semi-axes (x, y, z); a unit-scale input, not metres.
