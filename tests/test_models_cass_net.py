@@ -16,6 +16,9 @@ from cass.models import (
 
 ABLATIONS = [{}, {"no_cass": True}, {"no_dm": True}, {"no_vae": True}, {"no_bm": True}]
 IDS = ["full", "no_cass", "no_dm", "no_vae", "no_bm"]
+# gradients must also flow through F_geo's other poolings
+VARIANTS = [*ABLATIONS, {"geo_pool": "max"}, {"geo_pool": "mean+max", "no_cass": True}]
+VARIANT_IDS = [*IDS, "geo_max", "geo_mean+max_no_cass"]
 
 
 @pytest.fixture(autouse=True)
@@ -46,7 +49,7 @@ def _frozen_and_trainable(net, stage):
     )
 
 
-@pytest.mark.parametrize("overrides", ABLATIONS, ids=IDS)
+@pytest.mark.parametrize("overrides", VARIANTS, ids=VARIANT_IDS)
 @pytest.mark.parametrize("stage", [1, 2, 3])
 def test_every_trainable_parameter_gets_a_gradient_frozen_ones_none(overrides, stage):
     net = tiny(**overrides)
@@ -135,6 +138,24 @@ def test_geo_pool_max_pools_f_geo_only(no_dm):
     # the shape code (and so the reconstruction) still pools by the mean
     torch.testing.assert_close(pred["recon"], mean_net.predict(batch)["recon"])
     assert not torch.allclose(pred["R"], mean_net.predict(batch)["R"])
+
+
+def test_geo_pool_mean_plus_max_widens_f_geo():
+    net = tiny(geo_pool="mean+max").eval()
+    N = net.cfg.latent_dim
+    assert net.cfg.feature_dims == net.pose_head.in_dim == 4 * N
+    assert ModelConfig.tiny(geo_pool="mean+max", no_cass=True).feature_dims == 3 * N
+    batch = batch_for(net)
+    seen = []
+    net.pose_head.register_forward_hook(lambda m, args, out: seen.append(args[0]))
+    net.predict(batch)
+    points = batch["points"]
+    local = points - points.mean(1, keepdim=True)
+    enc = net.geometry_encoder
+    torch.testing.assert_close(seen[0][:, -2 * N : -N], enc(local, "mean"))
+    torch.testing.assert_close(seen[0][:, -N:], enc(local, "max"))
+    with pytest.raises(InputError, match="'pool'.*got 'mean\\+max'"):
+        ModelConfig.tiny(pool="mean+max")  # the VAE's and RGB-D encoder's pool: one kind
 
 
 def test_set_stage_freezes_batchnorm_statistics_and_survives_train():

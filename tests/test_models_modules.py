@@ -68,7 +68,10 @@ def test_pointnet_pool_argument_overrides_the_encoders_own():
     per_point = enc.mlp(x.transpose(1, 2))  # (B, C, P)
     torch.testing.assert_close(enc(x), per_point.mean(2))
     torch.testing.assert_close(enc(x, "max"), per_point.amax(2))
-    with pytest.raises(InputError, match="'mean' or 'max'"):
+    both = enc(x, "mean+max")
+    assert both.shape == (2, 16)
+    torch.testing.assert_close(both, torch.cat([per_point.mean(2), per_point.amax(2)], 1))
+    with pytest.raises(InputError, match="'mean', 'max' or 'mean\\+max'"):
         enc(x, "sum")
 
 

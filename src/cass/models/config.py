@@ -22,10 +22,11 @@ from typing import Any
 
 from cass.errors import InputError
 
-__all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS", "ROTATIONS"]
+__all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS", "GEO_POOLS", "ROTATIONS"]
 
 TEMPLATES = ("ellipsoid", "sphere")
 POOLS = ("mean", "max")
+GEO_POOLS = (*POOLS, "mean+max")
 ROTATIONS = ("quaternion", "6d")
 
 
@@ -54,7 +55,8 @@ class ModelConfig:
         pool: how per-point features become a global one, ``"mean"`` (DenseFusion and the
             CASS release average-pool) or ``"max"`` (PointNet).
         geo_pool: how F_geo pools its PointNet's per-point features, ``"mean"`` (the
-            release; every preset) or ``"max"``. The weights stay shared with the VAE
+            release; every preset), ``"max"`` or ``"mean+max"`` (both concatenated, so
+            F_geo is 2N wide; not yet trained here). The weights stay shared with the VAE
             encoder (unless ``no_dm``); only the pooling differs. A mug's handle is 1-3%
             of its observed points, which a mean hardly sees. On ``cpu``, a max-pooled
             stage 2 raised the test mugs' IoU50 from 31 to 47 with ground-truth masks,
@@ -156,10 +158,10 @@ class ModelConfig:
                 f"model config key 'rotation': expected one of {list(ROTATIONS)}, got "
                 f"{self.rotation!r}"
             )
-        for name in ("pool", "geo_pool"):
-            if getattr(self, name) not in POOLS:
+        for name, allowed in (("pool", POOLS), ("geo_pool", GEO_POOLS)):
+            if getattr(self, name) not in allowed:
                 raise InputError(
-                    f"model config key {name!r}: expected one of {list(POOLS)}, got "
+                    f"model config key {name!r}: expected one of {list(allowed)}, got "
                     f"{getattr(self, name)!r}"
                 )
         for name in ("kl_weight", "box_weight", "pose_weight", "rot_weight", "code_weight"):
@@ -168,8 +170,10 @@ class ModelConfig:
 
     @property
     def feature_dims(self) -> int:
-        """Width of the pose head's input: 3N, or 2N with ``no_cass``."""
-        return (2 if self.no_cass else 3) * self.latent_dim
+        """Width of the pose head's input: 3N, or 2N with ``no_cass``; one N more with
+        ``geo_pool: mean+max``."""
+        parts = (2 if self.no_cass else 3) + (self.geo_pool == "mean+max")
+        return parts * self.latent_dim
 
     def to_dict(self) -> dict[str, Any]:
         """Plain types only (ints, floats, bools, strings, lists), safe for ``yaml.safe_dump``."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from torch import Tensor, nn
 
 from cass.errors import InputError
@@ -38,20 +39,23 @@ def point_mlp(in_channels: int, widths: Sequence[int]) -> nn.Sequential:
 
 
 def pool_points(features: Tensor, mode: str) -> Tensor:
-    """Pool per-point features ``(B, C, P)`` over the points to ``(B, C)``.
+    """Pool per-point features ``(B, C, P)`` over the points.
 
     Args:
         features: ``(B, C, P)`` channels-first features.
-        mode: ``"mean"`` (DenseFusion, the CASS release) or ``"max"`` (PointNet).
+        mode: ``"mean"`` (DenseFusion, the CASS release), ``"max"`` (PointNet) or
+            ``"mean+max"`` (both, concatenated).
 
     Returns:
-        ``(B, C)`` global features.
+        ``(B, C)`` global features (``(B, 2C)`` for ``"mean+max"``, the mean first).
     """
     if mode == "mean":
         return features.mean(dim=2)
     if mode == "max":
         return features.amax(dim=2)
-    raise InputError(f"pool: expected 'mean' or 'max', got {mode!r}")
+    if mode == "mean+max":
+        return torch.cat([features.mean(dim=2), features.amax(dim=2)], dim=1)
+    raise InputError(f"pool: expected 'mean', 'max' or 'mean+max', got {mode!r}")
 
 
 class PointNetEncoder(nn.Module):
@@ -84,11 +88,13 @@ class PointNetEncoder(nn.Module):
         Args:
             points: ``(B, P, 3)`` points (any frame; CASS feeds canonical shapes and
                 centred observed patches).
-            pool: ``"mean"`` or ``"max"`` for this call (F_geo may pool the shared
-                per-point features differently from the VAE); default the encoder's own.
+            pool: ``"mean"``, ``"max"`` or ``"mean+max"`` for this call (F_geo may pool
+                the shared per-point features differently from the VAE); default the
+                encoder's own.
 
         Returns:
-            ``(B, C)`` pooled global features, ``C = out_dim``.
+            ``(B, C)`` pooled global features, ``C = out_dim`` (``2 * out_dim`` for
+            ``"mean+max"``).
         """
         if points.ndim != 3 or points.shape[-1] != 3 or points.shape[1] == 0:
             raise InputError(

@@ -53,7 +53,8 @@ class PoseHead(nn.Module):
     """Per-class rotation and translation regression from a concatenated feature.
 
     Args:
-        in_dim: F, the feature width (3N, or 2N for the ``no_cass`` ablation).
+        in_dim: F, the feature width (``ModelConfig.feature_dims``: 3N, or 2N for the
+            ``no_cass`` ablation, one N more with ``geo_pool: mean+max``).
         hidden: hidden widths of each branch (release 640, 256, 128).
         num_classes: K; class ids are ``1..K``.
         rotation: ``"quaternion"`` or ``"6d"``.
