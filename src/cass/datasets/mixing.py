@@ -368,9 +368,10 @@ class MixedBatchLoader:
         try:
             shutdown()
         except RuntimeError as exc:
-            # e.g. "worker killed by signal: Aborted": a forked worker can abort on its way
-            # out when the parent held a C++ thread pool (seen after in-process rendering).
-            # Every batch asked for was delivered, so nothing is lost; say so, go on.
+            # e.g. "worker killed by signal: Aborted": a worker can abort on its way out
+            # (seen with forked and with spawned workers in the full test suite; the cause
+            # is not known). Every batch asked for was delivered, so nothing is lost; say
+            # so, go on.
             warnings.warn(
                 f"MixedBatchLoader.close, stopping the workers: {exc} Every batch asked for "
                 "had been delivered.",
