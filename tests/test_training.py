@@ -13,7 +13,13 @@ from cass.errors import InputError
 from cass.geometry.projection import Intrinsics
 from cass.models import ModelConfig
 from cass.training import TrainingError, load_config, train
-from cass.training.checkpoint import describe_modules, load_checkpoint, normalized_model_config
+from cass.training.checkpoint import (
+    describe_modules,
+    init_from_checkpoint,
+    load_checkpoint,
+    normalized_model_config,
+    save_checkpoint,
+)
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMALL = Intrinsics(577.5 / 4, 577.5 / 4, 79.5, 59.5, 160, 120)
@@ -153,6 +159,29 @@ def test_describe_modules_names_few_and_counts_many():
     assert describe_modules(geo + head) == "geo_encoder (10 tensors), pose_head (2 tensors)"
 
 
+def test_init_skip_leaves_the_named_modules_at_their_initialisation(tmp_path):
+    from cass.models import CassNet
+
+    torch.manual_seed(0)
+    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    trained = CassNet(ModelConfig.tiny())
+    with torch.no_grad():
+        for p in trained.parameters():
+            p.add_(1.0)
+    path = tmp_path / "trained.pt"
+    save_checkpoint(path, {"model": trained.state_dict(), "categories": cats})
+    fresh = CassNet(ModelConfig.tiny())
+    before = {k: v.clone() for k, v in fresh.state_dict().items()}
+    warm = init_from_checkpoint(fresh, path, cats, skip=["pose_head", "vae.encoder"])
+    after, theirs = fresh.state_dict(), trained.state_dict()
+    skipped = [k for k in after if k.startswith(("pose_head.", "vae.encoder."))]
+    assert skipped and sorted(skipped) == warm["skipped"]
+    for k, v in after.items():
+        torch.testing.assert_close(v, before[k] if k in skipped else theirs[k], msg=k)
+    with pytest.raises(InputError, match=r"--init-skip 'pose'.*pose_head"):
+        init_from_checkpoint(fresh, path, cats, skip=["pose"])
+
+
 def test_init_starts_a_later_stage_from_another_runs_weights(data, tmp_path):
     first = tmp_path / "stage1_only"
     train(tiny(data, "schedule.stage2=0", "schedule.stage3=0"), first, progress=False)
@@ -176,6 +205,8 @@ def test_init_starts_a_later_stage_from_another_runs_weights(data, tmp_path):
     assert after["model"][last].shape[0] == 6 * 6  # 6 classes, 6 numbers each
     with pytest.raises(InputError, match="--init starts a new run"):
         train(cfg, out, resume=True, progress=False, init=first / "stage1.pt")
+    with pytest.raises(InputError, match="--init-skip .* give --init too"):
+        train(cfg, tmp_path / "z", progress=False, init_skip=["pose_head"])
     with pytest.raises(InputError, match="categories"):
         train(tiny(data, "data.categories=mug"), tmp_path / "x", init=first / "stage1.pt")
     with pytest.raises(InputError, match="not found"):

@@ -23,6 +23,14 @@ def add_parser(sub) -> None:
         help="start a new run from a checkpoint's weights (matching names and shapes), or "
         "'bundled' for the shipped model; e.g. with --set schedule.stage1=0",
     )
+    p.add_argument(
+        "--init-skip",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="with --init: a module whose weights are not copied (repeatable), e.g. "
+        "pose_head to retrain the head on other features",
+    )
     add_set_argument(p, "--set optim.lr=3e-4 --set model.latent_dim=128 --set schedule.stage1=2000")
     p.add_argument("--no-val", action="store_true", help="skip validation on the val split")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -50,6 +58,7 @@ def run(args) -> int:
             progress=not args.quiet,
             validate_fn=validate,
             init=init,
+            init_skip=args.init_skip,
         )
     except TrainingError as exc:
         from cass.errors import InputError

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import random
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -137,25 +138,40 @@ def describe_modules(names: list[str], most: int = 4) -> str:
     return ", ".join(f"{t} ({c} tensors)" for t, c in sorted(tops.items()))
 
 
-def init_from_checkpoint(net: torch.nn.Module, path: str | Path, categories: list[str]) -> dict:
+def init_from_checkpoint(
+    net: torch.nn.Module,
+    path: str | Path,
+    categories: list[str],
+    skip: Sequence[str] = (),
+) -> dict:
     """Warm start: copy every tensor of a checkpoint's model whose name and shape match.
 
     For fine-tuning a trained model with another loss or schedule, or starting a later
     stage from an earlier run's weights. Tensors the checkpoint lacks or holds with
     another shape (e.g. a pose head with another rotation output) keep their
-    initialisation.
+    initialisation, and so do those of the modules in ``skip`` (e.g. a pose head trained
+    on other features, which is a poor start for new ones).
 
     Args:
         net: the network to fill (its current state is the fallback).
         path: a cass checkpoint (training checkpoint, ``stage<k>.pt``, ``model.pt``).
         categories: this run's category names; the checkpoint's must be the same.
+        skip: module names (``pose_head``, ``pose_head.rotation``) whose tensors are not
+            copied; each must name a module of ``net``.
 
     Returns:
         ``{"loaded": [names], "skipped": [names]}``.
 
     Raises:
-        InputError: on an unreadable file or another category list.
+        InputError: on an unreadable file, another category list or an unknown ``skip``.
     """
+    modules = dict(net.named_modules())
+    unknown = [m for m in skip if m not in modules or not m]
+    if unknown:
+        top = sorted(n for n in modules if n and "." not in n)
+        raise InputError(
+            f"--init-skip {unknown[0]!r}: no such module; the network's are {', '.join(top)}"
+        )
     ckpt = load_checkpoint(path)
     if list(ckpt.get("categories", [])) != list(categories):
         raise InputError(
@@ -166,7 +182,12 @@ def init_from_checkpoint(net: torch.nn.Module, path: str | Path, categories: lis
     if not isinstance(theirs, dict):
         raise InputError(f"--init {path}: the checkpoint holds no 'model' weights")
     state = net.state_dict()
-    loaded = [k for k, v in state.items() if k in theirs and theirs[k].shape == v.shape]
+    prefixes = tuple(f"{m}." for m in skip)
+    loaded = [
+        k
+        for k, v in state.items()
+        if k in theirs and theirs[k].shape == v.shape and not k.startswith(prefixes)
+    ]
     if not loaded:
         raise InputError(f"--init {path}: no tensor matches this model in name and shape")
     state.update({k: theirs[k] for k in loaded})

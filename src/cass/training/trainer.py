@@ -13,7 +13,7 @@ import math
 import os
 import random
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from pathlib import Path
 
@@ -144,6 +144,7 @@ class _Run:
         self.log = ScalarLog(out / "scalars.csv")
         self.step = 0  # global iteration count over all stages
         self.init: str | None = None  # the --init checkpoint, recorded in every checkpoint
+        self.init_skip: list[str] = []  # the modules --init did not copy
 
     @property
     def latest(self) -> Path:
@@ -179,6 +180,7 @@ class _Run:
             "categories": self.categories,
             "git_commit": git_commit(),
             "init": self.init,
+            "init_skip": self.init_skip,
         }
         save_checkpoint(path or self.latest, payload)
         self.log.truncate(self.step)
@@ -236,6 +238,7 @@ def train(
     step_hook: Callable[[int], None] | None = None,
     validate_fn=None,
     init: str | Path | None = None,
+    init_skip: Sequence[str] = (),
 ) -> dict:
     """Run (or resume) the three training stages.
 
@@ -251,6 +254,7 @@ def train(
         init: a checkpoint to start a new run from (:func:`init_from_checkpoint`); stages
             given 0 iterations are skipped, so ``schedule.stage1=0`` trains the pose on a
             finished stage 1. Not with ``resume`` (the run's own checkpoint has the weights).
+        init_skip: modules whose tensors ``init`` leaves at their initialisation.
 
     Returns:
         ``{"step": global steps done, "last": {name: value} of the last logged losses}``.
@@ -268,6 +272,8 @@ def train(
         raise InputError(f"--resume: no checkpoint in {out}")
     if resume and init is not None:
         raise InputError("--init starts a new run; --resume continues one (give one of them)")
+    if init_skip and init is None:
+        raise InputError("--init-skip names modules not to copy from --init; give --init too")
     out.mkdir(parents=True, exist_ok=True)
 
     device = select_device(cfg.device, int(os.environ.get("LOCAL_RANK", 0)))
@@ -280,13 +286,13 @@ def train(
     run = _Run(cfg, out, info, device)
     net, model_config = build_model(cfg)
     if init is not None:
-        warm = init_from_checkpoint(net, init, run.categories)
+        warm = init_from_checkpoint(net, init, run.categories, init_skip)
         if info.is_main and warm["skipped"]:
             print(
                 f"--init {init}: {len(warm['skipped'])} tensors keep their initialisation: "
                 f"{describe_modules(warm['skipped'])}"
             )
-        run.init = str(init)
+        run.init, run.init_skip = str(init), list(init_skip)
     net.to(device)
     loader = _build_loader(cfg, model_config, info)
     if info.is_main:
@@ -300,7 +306,7 @@ def train(
         check_compatible(ckpt, model_config, run.categories, run.latest)
         net.load_state_dict(ckpt["model"])
         start_stage, start_iter, run.step = ckpt["stage"], ckpt["iteration"], ckpt["step"]
-        run.init = ckpt.get("init")
+        run.init, run.init_skip = ckpt.get("init"), list(ckpt.get("init_skip", []))
         loader.load_state_dict(ckpt["loader"])
         run.log.truncate(run.step)
 
@@ -407,6 +413,7 @@ def train(
                 "git_commit": git_commit(),
                 "step": run.step,
                 "init": run.init,
+                "init_skip": run.init_skip,
             },
         )
     loader.close()
