@@ -263,7 +263,7 @@ def test_cli_train_end_to_end(data, tmp_path, capsys):
     assert code == 0
     assert "14 iterations" in capsys.readouterr().out
     rows = (tmp_path / "run" / "scalars.csv").read_text()
-    assert "val/IoU25" in rows and "val/CD" in rows
+    assert "val/IoU25" in rows and "val/CD" in rows and "val/rot_deg/all" in rows
     assert (
         main(["train", "--data", str(data), "--out", str(tmp_path / "r2"), "--set", "optim.nope=1"])
         == 2

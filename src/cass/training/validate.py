@@ -92,13 +92,24 @@ def predict_instances(net, dataset, indices, device, batch_size: int = 16):
 
 
 def score(items, preds, **evaluator_options):
-    """The :class:`~cass.evaluation.EvaluationReport` of instance predictions."""
+    """Score instance predictions.
+
+    Returns:
+        ``(report, medians)``: the :class:`~cass.evaluation.EvaluationReport` and the
+        per-class medians of the per-object errors
+        (:func:`~cass.evaluation.object_errors.median_errors`).
+    """
     from cass.evaluation import NocsEvaluator
+    from cass.evaluation.io import validate_record
+    from cass.evaluation.object_errors import median_errors, object_errors
 
     evaluator = NocsEvaluator(**evaluator_options)
+    rows = []
     for record in predictions_to_results(items, preds):
-        evaluator.process(record)
-    return evaluator.evaluate()
+        frame = validate_record(record, f"frame {record['image_path']}")
+        evaluator.process(frame)
+        rows += object_errors(frame)
+    return evaluator.evaluate(), median_errors(rows)
 
 
 def make_validator(cfg, model_config: dict, device: torch.device, batch_size: int = 16):
@@ -121,12 +132,16 @@ def make_validator(cfg, model_config: dict, device: torch.device, batch_size: in
     indices = np.linspace(0, len(dataset) - 1, n).round().astype(int)
 
     def validate(net, step: int) -> dict[str, float]:
-        report = score(*predict_instances(net, dataset, indices, device, batch_size))
+        report, medians = score(*predict_instances(net, dataset, indices, device, batch_size))
         mean = report.metrics["mean"] or {}
         scores = {k: float(mean[k]) for k in VAL_METRICS if mean.get(k) is not None}
         recon = report.reconstruction_table()
         if recon and recon.get("mean"):
             scores["CD"] = float(recon["mean"]["CD"])
+        # the APs of a class sit near 0 until its errors are small; the medians move first
+        for name, errors in medians.items():
+            if np.isfinite(errors["rot_deg"]):
+                scores[f"rot_deg/{name}"] = float(errors["rot_deg"])
         return scores
 
     return validate
@@ -160,7 +175,7 @@ def evaluate_checkpoint(checkpoint, data: str, split: str, out_dir, device: str 
     for record in predictions_to_results(items, preds):
         name = record["image_path"].replace("/", "_")
         save_result(out / "results" / f"results_{name}.pkl", record)
-    report = score(items, preds)
+    report, _ = score(items, preds)
     report.write(out)
     return report
 
