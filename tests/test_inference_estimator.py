@@ -15,7 +15,7 @@ from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
 from cass.geometry.boxes import center_on_box
 from cass.geometry.projection import Intrinsics
-from cass.inference.estimator import Estimator, SkippedObjectWarning
+from cass.inference.estimator import Estimator, SkippedObjectWarning, parse_refine
 from cass.inference.images import read_depth, read_rgb
 from cass.inference.inputs import (
     DepthUnitWarning,
@@ -175,6 +175,47 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
         assert r.scale == 1.0
         np.testing.assert_allclose(r.R, base.R, atol=1e-6)
         np.testing.assert_allclose(r.t, base.t, atol=1e-6)
+
+
+def test_parse_refine_reads_a_mode_and_optional_categories():
+    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    assert parse_refine("none", cats) == ("none", None)
+    assert parse_refine("icp", cats) == ("icp", None)
+    assert parse_refine("icp-scale:laptop, bottle", cats) == ("icp-scale", frozenset({5, 1}))
+    for bad, msg in (
+        ("magic", "expected one of"),
+        ("icp:", "a mode and categories"),
+        ("none:mug", "a mode and categories"),
+        ("icp:laptop,plate", "unknown category 'plate'; the model's are bottle"),
+    ):
+        with pytest.raises(InputError, match=msg):
+            parse_refine(bad, cats)
+
+
+def test_refine_for_some_categories_touches_only_their_objects(data, model, monkeypatch):
+    import cass.inference.estimator as estimator_module
+
+    calls = []
+
+    def fake_refined(obj, observed, scale):  # records which objects ICP is run on
+        calls.append((obj.class_id, scale))
+        obj.refined = True
+        return obj
+
+    monkeypatch.setattr(estimator_module, "_refined", fake_refined)
+    est = Estimator.from_checkpoint(model, device="cpu")
+    record = NocsDataset(data, "test")[0]
+    dets = GtSegmenter()(record)
+    classes = [d.class_id for d in dets]
+    first = classes[0]
+    assert any(c != first for c in classes), "the test frame needs two categories"
+    args = (record.color, record.depth, record.intrinsics)
+    objects = est.predict(*args, detections=dets, refine=f"icp-scale:{est.categories[first - 1]}")
+    assert calls == [(first, True)] * classes.count(first)
+    assert [o.refined for o in objects] == [c == first for c in classes]
+    calls.clear()
+    est.predict(*args, detections=dets, refine="icp")
+    assert calls == [(c, False) for c in classes]
 
 
 def test_estimator_refuses_bad_inputs_and_checkpoints(data, model, tmp_path):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from cass.commands._inference_args import apply_threads
-from cass.inference.estimator import REFINE_MODES
+from cass.inference.estimator import REFINE_HELP
 
 DESCRIPTION = """\
 Generate a few test frames (instances never seen in training), run the bundled model with
@@ -27,7 +27,7 @@ def add_parser(subparsers) -> None:
         metavar="LIST",
         help="comma-separated: builtin, builtin:CKPT, gt (default builtin,gt)",
     )
-    p.add_argument("--refine", choices=REFINE_MODES, default="none")
+    p.add_argument("--refine", default="none", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads")
     p.set_defaults(func=run)

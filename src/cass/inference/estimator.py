@@ -31,9 +31,47 @@ from cass.inference.inputs import (
 )
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
 
-__all__ = ["Estimator", "REFINE_MODES", "SkippedObjectWarning"]
+__all__ = ["Estimator", "REFINE_MODES", "REFINE_HELP", "SkippedObjectWarning", "parse_refine"]
 
 REFINE_MODES = ("none", "icp", "icp-scale")
+REFINE_HELP = (
+    "ICP refinement against the observed points: 'icp' (rotation and translation) or "
+    "'icp-scale' (also scale), for every object or, as 'icp:laptop,bottle', for those "
+    "categories only; default none"
+)
+
+
+def parse_refine(spec: str, categories: Sequence[str]) -> tuple[str, frozenset[int] | None]:
+    """Split a refinement spec ``MODE`` or ``MODE:cat1,cat2`` into the mode and class ids.
+
+    Args:
+        spec: ``none``, ``icp`` or ``icp-scale``, optionally followed by ``:`` and a
+            comma-separated list of category names.
+        categories: the model's category names (class id ``i + 1`` for ``categories[i]``).
+
+    Returns:
+        ``(mode, class_ids)``; ``class_ids`` is ``None`` when every object is refined.
+
+    Raises:
+        InputError: on an unknown mode or category, or an empty list.
+    """
+    mode, sep, names = str(spec).partition(":")
+    if mode not in REFINE_MODES:
+        raise InputError(f"refine {spec!r}: expected one of {list(REFINE_MODES)}[:categories]")
+    if not sep:
+        return mode, None
+    wanted = [n.strip() for n in names.split(",") if n.strip()]
+    if mode == "none" or not wanted:
+        raise InputError(f"refine {spec!r}: give 'icp:cat1,cat2' (a mode and categories)")
+    unknown = [n for n in wanted if n not in categories]
+    if unknown:
+        raise InputError(
+            f"refine {spec!r}: unknown category {unknown[0]!r}; the model's are "
+            f"{', '.join(categories)}"
+        )
+    return mode, frozenset(categories.index(n) + 1 for n in wanted)
+
+
 KEYS = ("rgb", "choose", "points", "class_id")
 ICP_POINTS = 500  # observed points given to ICP: distinct mask pixels, up to this many
 
@@ -142,7 +180,9 @@ class Estimator:
             detections: the objects' masks and classes; or give ``segmenter``.
             segmenter: ``(rgb, depth) -> detections``, e.g. a
                 :class:`cass.segmentation.BuiltinSegmenter`.
-            refine: ``"none"``, ``"icp"`` (rotation and translation) or ``"icp-scale"``.
+            refine: ``"none"``, ``"icp"`` (rotation and translation) or ``"icp-scale"``,
+                optionally for some categories only: ``"icp:laptop,bottle"``
+                (:func:`parse_refine`).
             seed: seeds the choice of observed points (results are deterministic).
             depth_name: how warnings name the depth (e.g. its file).
 
@@ -154,8 +194,7 @@ class Estimator:
         rgb, depth = check_frame(rgb, depth)
         H, W = depth.shape
         intr = resolve_intrinsics(intrinsics, W, H)
-        if refine not in REFINE_MODES:
-            raise InputError(f"refine={refine!r}: expected one of {list(REFINE_MODES)}")
+        mode, refined_ids = parse_refine(refine, self.categories)
         check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:
@@ -179,9 +218,9 @@ class Estimator:
                 mask=det.mask,
                 n_points=int(item["n_valid"]),
             )
-            if refine != "none":
+            if mode != "none" and (refined_ids is None or det.class_id in refined_ids):
                 observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
-                obj = _refined(obj, observed, scale=refine == "icp-scale")
+                obj = _refined(obj, observed, scale=mode == "icp-scale")
             objects.append(obj)
         return objects
 
