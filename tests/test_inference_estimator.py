@@ -216,6 +216,18 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
     calls.clear()
     est.predict(*args, detections=dets, refine="icp")
     assert calls == [(c, False) for c in classes]
+    # "auto", the default, is the model's own choice: none for a checkpoint of ours ...
+    assert est.auto_refine == "none" and est.resolve_refine("auto") == "none"
+    calls.clear()
+    est.predict(*args, detections=dets)
+    assert calls == []
+    # ... or the one it was built with (the bundled model's BUNDLED_REFINE)
+    name = est.categories[first - 1]
+    chosen = Estimator(est.net, est.categories, est.spec, "cpu", auto_refine=f"icp:{name}")
+    chosen.predict(*args, detections=dets)
+    assert calls == [(first, False)] * classes.count(first)
+    with pytest.raises(InputError, match="unknown category 'plate'"):
+        Estimator(est.net, est.categories, est.spec, "cpu", auto_refine="icp:plate")
 
 
 def test_estimator_refuses_bad_inputs_and_checkpoints(data, model, tmp_path):

@@ -12,7 +12,7 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
         help="model.pt of `cass train` (default: the bundled cpu-preset model)",
     )
     p.add_argument("--segmenter", default=segmenter_default, metavar="SPEC", help=segmenter_help)
-    p.add_argument("--refine", default="none", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
+    p.add_argument("--refine", default="auto", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
     p.add_argument("--device", default="auto", help="auto (CUDA if available), cpu, cuda, ...")
     p.add_argument(
         "--threads",

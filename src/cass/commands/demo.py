@@ -27,7 +27,7 @@ def add_parser(subparsers) -> None:
         metavar="LIST",
         help="comma-separated: builtin, builtin:CKPT, gt (default builtin,gt)",
     )
-    p.add_argument("--refine", default="none", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
+    p.add_argument("--refine", default="auto", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads")
     p.set_defaults(func=run)

@@ -99,7 +99,7 @@ def run(args) -> int:
             "depth": str(args.depth),
             "checkpoint": estimator.source,
             "segmenter": args.segmenter,
-            "refine": args.refine,
+            "refine": estimator.resolve_refine(args.refine),
         },
     )
     outputs.write_json(out / "detections.json", report)

@@ -55,7 +55,7 @@ def run_demo(
     seed: int = 2026,
     checkpoint: str | None = None,
     segmenters: tuple[str, ...] = ("builtin", "gt"),
-    refine: str = "none",
+    refine: str = "auto",
     device: str = "auto",
     progress: bool = True,
 ) -> dict:

@@ -37,7 +37,8 @@ REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (
     "ICP refinement against the observed points: 'icp' (rotation and translation) or "
     "'icp-scale' (also scale), for every object or, as 'icp:laptop,bottle', for those "
-    "categories only; default none"
+    "categories only; 'none'; default 'auto': the model's validated choice (icp:laptop "
+    "for the bundled model, none for others)"
 )
 
 
@@ -94,16 +95,37 @@ class Estimator:
         categories: the category names of class ids ``1..K``.
         spec: crop size and point counts the network was trained with.
         device: where to run.
+        auto_refine: the refinement ``refine="auto"`` applies (the bundled model's
+            :data:`cass.pretrained.BUNDLED_REFINE`; ``"none"`` for other checkpoints).
 
     Use :meth:`from_checkpoint` to load one; :meth:`predict` on a frame.
     """
 
-    def __init__(self, net, categories: Sequence[str], spec: InputSpec, device="cpu"):
+    def __init__(
+        self,
+        net,
+        categories: Sequence[str],
+        spec: InputSpec,
+        device="cpu",
+        auto_refine: str = "none",
+    ):
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
         self.categories = list(categories)
         self.spec = spec
         self.source = "<in memory>"
+        parse_refine(auto_refine, self.categories)
+        self.auto_refine = auto_refine  # what refine="auto" means for this model
+
+    def resolve_refine(self, refine: str) -> str:
+        """The refinement spec ``refine`` stands for: ``"auto"`` -> :attr:`auto_refine`.
+
+        Raises:
+            InputError: on a spec :func:`parse_refine` refuses.
+        """
+        spec = self.auto_refine if refine == "auto" else refine
+        parse_refine(spec, self.categories)
+        return spec
 
     @classmethod
     def from_checkpoint(
@@ -123,10 +145,11 @@ class Estimator:
         from cass.models import CassNet, ModelConfig
         from cass.training.checkpoint import load_checkpoint
 
+        auto_refine = "none"
         if path is None:
-            from cass.pretrained import model_path
+            from cass.pretrained import BUNDLED_REFINE, model_path
 
-            path = model_path()
+            path, auto_refine = model_path(), BUNDLED_REFINE
         ckpt = load_checkpoint(path)
         for key in ("model", "model_config", "categories", "config"):
             if key not in ckpt:
@@ -155,7 +178,7 @@ class Estimator:
             n_points=mcfg.n_obs_points,
             n_model_points=mcfg.n_points,
         )
-        est = cls(net, cats, spec, _device(device))
+        est = cls(net, cats, spec, _device(device), auto_refine)
         est.source = str(path)
         return est
 
@@ -166,7 +189,7 @@ class Estimator:
         intrinsics,
         detections: Sequence[Detection] | None = None,
         segmenter: Callable[[np.ndarray, np.ndarray], list[Detection]] | None = None,
-        refine: str = "none",
+        refine: str = "auto",
         seed: int = 0,
         depth_name: str = "depth",
     ) -> list[ObjectEstimate]:
@@ -182,7 +205,7 @@ class Estimator:
                 :class:`cass.segmentation.BuiltinSegmenter`.
             refine: ``"none"``, ``"icp"`` (rotation and translation) or ``"icp-scale"``,
                 optionally for some categories only: ``"icp:laptop,bottle"``
-                (:func:`parse_refine`).
+                (:func:`parse_refine`); ``"auto"`` (default): :attr:`auto_refine`.
             seed: seeds the choice of observed points (results are deterministic).
             depth_name: how warnings name the depth (e.g. its file).
 
@@ -194,7 +217,7 @@ class Estimator:
         rgb, depth = check_frame(rgb, depth)
         H, W = depth.shape
         intr = resolve_intrinsics(intrinsics, W, H)
-        mode, refined_ids = parse_refine(refine, self.categories)
+        mode, refined_ids = parse_refine(self.resolve_refine(refine), self.categories)
         check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:

@@ -19,7 +19,6 @@ from cass.atomic import atomic_write_text
 from cass.datasets.model_points import ModelPointSource
 from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
-from cass.inference.estimator import parse_refine
 
 __all__ = ["infer_split", "result_name"]
 
@@ -45,7 +44,7 @@ def infer_split(
     segmenter,
     out_dir: str | Path,
     *,
-    refine: str = "none",
+    refine: str = "auto",
     limit: int | None = None,
     overlays: int = 0,
     progress: bool = True,
@@ -57,7 +56,8 @@ def infer_split(
         root, split: the dataset (see :class:`~cass.datasets.reader.NocsDataset`).
         segmenter: a frame segmenter (:func:`~cass.inference.segmenters.make_segmenter`).
         out_dir: where ``results/*.pkl``, ``overlays/*.png`` and ``summary.json`` go.
-        refine: ``none``, ``icp`` or ``icp-scale``, optionally ``:cat1,cat2``
+        refine: ``auto`` (the estimator's ``auto_refine``), ``none``, ``icp`` or
+            ``icp-scale``, optionally ``:cat1,cat2``
             (:func:`~cass.inference.estimator.parse_refine`).
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
@@ -71,7 +71,7 @@ def infer_split(
     from cass.inference.outputs import draw_overlay, nocs_result
     from cass.viz import write_rgb_png
 
-    parse_refine(refine, estimator.categories)  # a bad spec fails before any frame is read
+    refine = estimator.resolve_refine(refine)  # a bad spec fails before any frame is read
     dataset = NocsDataset(root, split)
     if len(dataset) == 0:
         raise InputError(f"{root}/{split}: no complete frames")

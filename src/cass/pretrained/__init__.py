@@ -12,10 +12,13 @@ from pathlib import Path
 
 from cass.errors import InputError
 
-__all__ = ["model_path", "segmenter_path"]
+__all__ = ["model_path", "segmenter_path", "BUNDLED_REFINE"]
 
 MODEL = "cass_cpu.pt"
 SEGMENTER = "segmenter.pt"
+# what ``refine="auto"`` means for the bundled model: ICP on laptops only, the one class
+# where it helped on the val split (README, "Refinement per class")
+BUNDLED_REFINE = "icp:laptop"
 
 
 def _bundled(name: str) -> Path:
