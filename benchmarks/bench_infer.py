@@ -62,9 +62,10 @@ def main() -> None:
         dets = gt(rec)[: args.objects]
         img = (rec.color, rec.depth, rec.intrinsics.K)
         t_seg = _ms(seg, rec)
-        t_est = _ms(est.predict, *img, detections=dets)
+        # the network alone; refine="auto" adds the ICP row's cost per refined object
+        t_est = _ms(est.predict, *img, detections=dets, refine="none")
         t_icp = _ms(est.predict, *img, detections=dets, refine="icp")
-        singles = [_ms(est.predict, *img, detections=[d]) for d in dets]
+        singles = [_ms(est.predict, *img, detections=[d], refine="none") for d in dets]
         if i < 2:
             continue  # warm-up
         rows["segment"].append(t_seg)
