@@ -391,6 +391,13 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     again = ["infer", str(data), "--checkpoint", str(model), "--out", str(res), "--overlays", "1"]
     assert main(again) == 0
     assert "(3 already done)" in capsys.readouterr().out
+    # results made with other settings never pass for this run's
+    assert main([*again, "--refine", "icp"]) == 2
+    err = capsys.readouterr().err
+    assert "holds 3 results, but they were made with refine 'none', this run has 'icp'" in err
+    (res / "settings.json").unlink()  # a folder of an older cass: how it was made is unknown
+    assert main(again) == 2
+    assert "no readable settings.json" in capsys.readouterr().err
 
     assert (
         main(
@@ -413,6 +420,12 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "IoU25" in printed and "rot(deg)" in printed
     assert len(list((tmp_path / "demo" / "gt" / "overlays").glob("*.png"))) == 2
+    # the demo replaces its own results when a setting changes
+    demo = ["demo", "--out", str(tmp_path / "demo"), "--frames", "2", "--checkpoint", str(model)]
+    assert main([*demo, "--segmenters", "gt", "--device", "cpu", "--refine", "icp"]) == 0
+    summary = json.loads((tmp_path / "demo" / "gt" / "summary.json").read_text())
+    assert summary["refine"] == "icp" and summary["frames_reused"] == 0
+    capsys.readouterr()
     assert main(["demo", "--threads", "0", "--out", str(tmp_path / "demo")]) == 2
     assert "--threads 0" in capsys.readouterr().err
 

@@ -92,6 +92,7 @@ def run_demo(
             refine=refine,
             overlays=frames,
             progress=progress,
+            restart=True,  # the demo's own folder: results of other settings are replaced
         )
         results = list(load_results(folder / "results"))
         report = evaluate(results)

@@ -8,6 +8,7 @@ pickle exists (pickles are written atomically) is not redone.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 import warnings
@@ -21,6 +22,47 @@ from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
 
 __all__ = ["infer_split", "result_name"]
+
+
+SETTINGS = "settings.json"  # what the results in a folder were made with
+
+
+def _sha256(path: str) -> str | None:
+    p = Path(path)
+    if not p.is_file():
+        return None  # an in-memory estimator
+    h = hashlib.sha256()
+    with p.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _check_settings(out: Path, settings: dict, restart: bool) -> None:
+    """Refuse (or, with ``restart``, clear) results in ``out`` made with other settings."""
+    done = list((out / "results").glob("results_*.pkl"))
+    if not done:
+        return
+    path = out / SETTINGS
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        old = None  # made before settings were recorded, or damaged: unknown
+    if old == settings:
+        return
+    if restart:
+        for f in [*done, *(out / "overlays").glob("*.png")]:
+            f.unlink()
+        return
+    if old is None:
+        why = f"no readable {SETTINGS} says how they were made"
+    else:
+        key = next(k for k in settings if old.get(k) != settings[k])
+        why = f"they were made with {key} {old.get(key)!r}, this run has {settings[key]!r}"
+    raise InputError(
+        f"--out {out}: holds {len(done)} results, but {why}; use another --out or delete "
+        f"{out / 'results'}"
+    )
 
 
 def result_name(frame_name: str) -> str:
@@ -48,6 +90,7 @@ def infer_split(
     limit: int | None = None,
     overlays: int = 0,
     progress: bool = True,
+    restart: bool = False,
 ) -> dict:
     """Run ``estimator`` on every frame of ``root/split`` and write result pickles.
 
@@ -61,6 +104,9 @@ def infer_split(
             (:func:`~cass.inference.estimator.parse_refine`).
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
+        restart: when ``out_dir`` holds results made with other settings (data, split,
+            segmenter, refinement, checkpoint), delete them and start over; otherwise
+            that is an error. Results made with the same settings are always reused.
 
     Returns:
         The summary: frames done / skipped / reused and median times in ms.
@@ -77,7 +123,18 @@ def infer_split(
         raise InputError(f"{root}/{split}: no complete frames")
     out = Path(out_dir)
     results = out / "results"
+    settings = {
+        "data": str(Path(root).resolve()),
+        "split": split,
+        "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
+        "segmenter_source": getattr(segmenter, "source", None),
+        "refine": refine,
+        "checkpoint": estimator.source,
+        "checkpoint_sha256": _sha256(estimator.source),
+    }
+    _check_settings(out, settings, restart)
     results.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / SETTINGS, json.dumps(settings, indent=2) + "\n")
     models = ModelPointSource(root, split, dataset.kind)
     n = len(dataset) if limit is None else min(int(limit), len(dataset))
     seg_ms, est_ms, reused, objects_total = [], [], 0, 0

@@ -103,6 +103,7 @@ class PrecomputedSegmenter:
         self.folder = Path(folder)
         if not self.folder.is_dir():
             raise InputError(f"precomputed segmentation {self.folder}: not a directory")
+        self.source = str(self.folder.resolve())  # recorded with inference results
 
     def path_for(self, frame_name: str) -> Path:
         """The pickle of frame ``"<split>/<scene>/<frame>"``; InputError if none exists."""
@@ -143,6 +144,7 @@ class BuiltinFrameSegmenter:
 
             checkpoint = segmenter_path()
         self.segmenter = BuiltinSegmenter.from_checkpoint(checkpoint, device=device)
+        self.source = str(checkpoint)  # recorded with inference results
 
     def __call__(self, record) -> list[Detection]:
         return self.segmenter(record.color, record.depth)
