@@ -3,7 +3,9 @@
 The pickles hold the frame's ground truth (``gt_*``, with ``gt_clouds`` when the model
 clouds are available) next to the predictions (``pred_*`` and ``pred_clouds``), so that
 ``cass evaluate`` scores the folder directly. Interrupted runs resume: a frame whose
-pickle exists (pickles are written atomically) is not redone.
+pickle exists (pickles are written atomically) is not redone, as long as ``settings.json``
+says the folder's results were made with the same data, segmenter, refinement and
+checkpoint; results made otherwise are refused, never mixed in.
 """
 
 from __future__ import annotations
@@ -48,13 +50,13 @@ def _check_settings(out: Path, settings: dict, restart: bool) -> None:
         old = json.loads(path.read_text())
     except (OSError, ValueError):
         old = None  # made before settings were recorded, or damaged: unknown
-    if old == settings:
+    if isinstance(old, dict) and all(old.get(k) == v for k, v in settings.items()):
         return
     if restart:
         for f in [*done, *(out / "overlays").glob("*.png")]:
             f.unlink()
         return
-    if old is None:
+    if not isinstance(old, dict):
         why = f"no readable {SETTINGS} says how they were made"
     else:
         key = next(k for k in settings if old.get(k) != settings[k])
