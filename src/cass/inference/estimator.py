@@ -123,9 +123,12 @@ class Estimator:
         Raises:
             InputError: on a spec :func:`parse_refine` refuses.
         """
+        return self._refine_plan(refine)[0]
+
+    def _refine_plan(self, refine: str) -> tuple[str, str, frozenset[int] | None]:
+        """``(spec, mode, class_ids)`` of ``refine`` (see :func:`parse_refine`)."""
         spec = self.auto_refine if refine == "auto" else refine
-        parse_refine(spec, self.categories)
-        return spec
+        return (spec, *parse_refine(spec, self.categories))
 
     @classmethod
     def from_checkpoint(
@@ -217,7 +220,7 @@ class Estimator:
         rgb, depth = check_frame(rgb, depth)
         H, W = depth.shape
         intr = resolve_intrinsics(intrinsics, W, H)
-        mode, refined_ids = parse_refine(self.resolve_refine(refine), self.categories)
+        _, mode, refined_ids = self._refine_plan(refine)
         check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:
