@@ -56,7 +56,7 @@ class ModelConfig:
             CASS release average-pool) or ``"max"`` (PointNet).
         geo_pool: how F_geo pools its PointNet's per-point features, ``"mean"`` (the
             release; every preset), ``"max"`` or ``"mean+max"`` (both concatenated, so
-            F_geo is 2N wide; not yet trained here). The weights stay shared with the VAE
+            F_geo is 2N wide). The weights stay shared with the VAE
             encoder (unless ``no_dm``); only the pooling differs. A mug's handle is 1-3%
             of its observed points, which a mean hardly sees. On ``cpu``, a max-pooled
             stage 2 raised the test mugs' IoU50 from 31 to 47 with ground-truth masks,
