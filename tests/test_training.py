@@ -76,6 +76,28 @@ def test_config_presets_and_overrides():
         load_config(None, ["seed"])
 
 
+def test_augment_section_picks_the_transforms(data):
+    from cass.datasets.augment import AugmentConfig
+    from cass.training.distributed import DistInfo
+    from cass.training.trainer import build_instances
+
+    assert load_config(CONFIGS / "tiny.yaml").augment == AugmentConfig()
+    cfg = tiny(data, "augment.color=false", "augment.mask_pixels=3")
+    assert cfg.augment == AugmentConfig(color=False, mask_pixels=3)
+    dataset = build_instances(cfg, ModelConfig.tiny().to_dict(), "train", cfg.augment, DistInfo())
+    assert dataset.augment == AugmentConfig(color=False, mask_pixels=3)
+    # the config round-trips through the dict saved in checkpoints
+    from cass.training.config import config_from_dict, config_to_dict
+
+    assert config_from_dict(config_to_dict(cfg)).augment == cfg.augment
+    with pytest.raises(InputError, match="unknown key 'augment.colour'"):
+        load_config(None, ["augment.colour=false"])
+    with pytest.raises(InputError, match=r"augment\.hue=0\.9"):
+        load_config(None, ["augment.hue=0.9"])
+    with pytest.raises(InputError, match="augment.crop"):
+        load_config(None, ["augment.crop=maybe"])
+
+
 def test_stage_three_fine_tunes_at_a_scaled_learning_rate():
     from cass.training.trainer import _stage_optimizer, build_model
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import yaml
 
+from cass.datasets.augment import AugmentConfig
 from cass.errors import InputError
 
 __all__ = [
@@ -39,7 +40,7 @@ class DataConfig:
     crop_size: int = 128
     shapes_per_category: int = 200  # canonical training shapes (train-split seeds)
     rgbd_per_batch: int = 4  # the rest of the batch are canonical 3D shapes
-    augment: bool = True
+    augment: bool = True  # master switch; the `augment` section picks the transforms
     num_workers: int = 0
     val_instances: int = 200  # instances scored at each validation (0: all)
 
@@ -79,6 +80,9 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    # training augmentation, cass.datasets.augment.AugmentConfig fields (used when
+    # data.augment is true), e.g. --set augment.color=false
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
     model_preset: str = "cpu"
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:N
@@ -90,7 +94,12 @@ class TrainConfig:
         return (s.stage1, s.stage2, s.stage3)
 
 
-_SECTIONS = {"data": DataConfig, "optim": OptimConfig, "schedule": ScheduleConfig}
+_SECTIONS = {
+    "data": DataConfig,
+    "optim": OptimConfig,
+    "schedule": ScheduleConfig,
+    "augment": AugmentConfig,
+}
 
 
 def config_to_dict(cfg: TrainConfig) -> dict:
@@ -156,7 +165,12 @@ def config_from_dict(d: dict, source: str = "config") -> TrainConfig:
                     raise InputError(
                         f"{source}: unknown key {key}.{k}; expected one of {sorted(names)}"
                     )
-                setattr(section, k, _coerce(v, getattr(section, k), f"{key}.{k}"))
+                values = {k: _coerce(v, getattr(section, k), f"{key}.{k}")}
+                if dataclasses.is_dataclass(section) and section.__dataclass_params__.frozen:
+                    section = dataclasses.replace(section, **values)  # validates the values
+                    setattr(cfg, key, section)
+                else:
+                    setattr(section, k, values[k])
         elif key == "model":
             if not isinstance(value, dict):
                 raise InputError(f"{source}: section 'model' must be a mapping")

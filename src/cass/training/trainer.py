@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -36,6 +37,9 @@ from cass.training.checkpoint import (
 )
 from cass.training.config import TrainConfig, config_to_dict
 from cass.training.logs import ScalarLog
+
+if TYPE_CHECKING:
+    from cass.datasets.augment import AugmentConfig
 
 __all__ = ["train", "TrainingError", "select_device", "build_model", "to_device"]
 
@@ -79,12 +83,16 @@ def _seed_everything(seed: int) -> None:
 
 
 def build_instances(
-    cfg: TrainConfig, model_config: dict, split: str, augment: bool, info: distributed.DistInfo
+    cfg: TrainConfig,
+    model_config: dict,
+    split: str,
+    augment: AugmentConfig | None,
+    info: distributed.DistInfo,
 ):
     """The split's InstanceDataset, with its decoded-instance cache built first (rank 0)."""
     import torch.distributed as dist
 
-    from cass.datasets.instances import AugmentConfig, InstanceDataset, build_instance_cache
+    from cass.datasets.instances import InstanceDataset, build_instance_cache
 
     d = cfg.data
     if info.is_main:
@@ -99,7 +107,7 @@ def build_instances(
         crop_size=d.crop_size,
         n_points=model_config["n_obs_points"],
         n_model_points=model_config["n_points"],
-        augment=AugmentConfig() if augment else False,
+        augment=augment or False,
         categories=cats,
     )
     unknown = sorted(
@@ -118,7 +126,8 @@ def _build_loader(cfg: TrainConfig, model_config: dict, info: distributed.DistIn
     from cass.datasets.shape_set import ShapeCloudDataset
 
     d = cfg.data
-    instances = build_instances(cfg, model_config, d.train_split, d.augment, info)
+    augment = cfg.augment if d.augment else None
+    instances = build_instances(cfg, model_config, d.train_split, augment, info)
     cats = [c.name for c in resolve(d.categories)]
     shapes = ShapeCloudDataset(
         cats, split="train", n_per_category=d.shapes_per_category, m=model_config["n_points"]

@@ -125,7 +125,7 @@ def make_validator(cfg, model_config: dict, device: torch.device, batch_size: in
     d = cfg.data
     if not (Path(d.root) / d.val_split).is_dir():
         return None
-    dataset = build_instances(cfg, model_config, d.val_split, False, DistInfo())
+    dataset = build_instances(cfg, model_config, d.val_split, None, DistInfo())
     n = len(dataset) if d.val_instances <= 0 else min(d.val_instances, len(dataset))
     if n == 0:
         return None
@@ -169,7 +169,7 @@ def evaluate_checkpoint(checkpoint, data: str, split: str, out_dir, device: str 
     net.load_state_dict(ckpt["model"])
     dev = select_device(device)
     net.to(dev)
-    dataset = build_instances(cfg, model_config, split, False, DistInfo())
+    dataset = build_instances(cfg, model_config, split, None, DistInfo())
     items, preds = predict_instances(net, dataset, np.arange(len(dataset)), dev)
     out = Path(out_dir)
     for record in predictions_to_results(items, preds):
