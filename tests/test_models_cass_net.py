@@ -17,8 +17,14 @@ from cass.models import (
 ABLATIONS = [{}, {"no_cass": True}, {"no_dm": True}, {"no_vae": True}, {"no_bm": True}]
 IDS = ["full", "no_cass", "no_dm", "no_vae", "no_bm"]
 # gradients must also flow through F_geo's other poolings
-VARIANTS = [*ABLATIONS, {"geo_pool": "max"}, {"geo_pool": "mean+max", "no_cass": True}]
-VARIANT_IDS = [*IDS, "geo_max", "geo_mean+max_no_cass"]
+VARIANTS = [
+    *ABLATIONS,
+    {"geo_pool": "max"},
+    {"geo_pool": "mean+max", "no_cass": True},
+    {"pose_head": "dense"},
+    {"pose_head": "dense", "no_dm": True, "geo_pool": "max"},
+]
+VARIANT_IDS = [*IDS, "geo_max", "geo_mean+max_no_cass", "dense", "dense_no_dm_max"]
 
 
 @pytest.fixture(autouse=True)
@@ -301,9 +307,73 @@ def test_cuda_forward_backward_and_predict():
     assert net.predict(b)["R"].device.type == "cuda"
 
 
-def test_short_training_run_lowers_each_loss():
+def test_dense_head_keeps_the_most_confident_vote_of_every_point():
+    net = tiny(pose_head="dense", dense_points=5)
+    b = batch_for(net, B=3, S=32)
+    net(b, 3)
+    net.eval()
+    P = b["points"].shape[1]
+    pose = net._pose(b, net.rgbd_encoder(b["rgb"], b["choose"], b["points"]))
+    votes = pose.votes
+    assert votes.R.shape == (3, P, 3, 3) and votes.confidence.shape == (3, P)  # all points
+    best = votes.confidence.argmax(1)
+    for row in range(3):
+        torch.testing.assert_close(pose.R[row], votes.R[row, best[row]])
+        torch.testing.assert_close(pose.t[row], votes.offset[row, best[row]])
+    torch.testing.assert_close(net.predict(b)["R"], pose.R)
+    # the translation votes are offsets from their own points
+    raw = net.pose_head(*_dense_inputs(net, b))
+    torch.testing.assert_close(votes.offset, b["points"] + raw.offset)
+    net.set_stage(2)  # training: a random subset of dense_points votes per instance
+    pose = net._pose(b, net.rgbd_encoder(b["rgb"], b["choose"], b["points"]))
+    assert pose.votes.confidence.shape == (3, 5)
+
+
+def _dense_inputs(net, b):
+    from cass.models.pointnet import pool_points
+
+    centred = b["points"] - b["points"].mean(1, keepdim=True)
+    per_point = net.geometry_encoder.point_features(centred)
+    feats = [
+        net.rgbd_encoder(b["rgb"], b["choose"], b["points"]).mu,
+        net.pho_feature(b["rgb"], b["choose"]),
+        pool_points(per_point, net.cfg.geo_pool),
+    ]
+    return torch.cat(feats, 1), per_point, b["class_id"]
+
+
+def test_dense_loss_is_the_confidence_weighted_vote_loss():
+    from cass.losses import pose_loss, rotation_loss
+    from cass.models.cass_net import _Pose
+    from cass.models.pose_head import DenseOutput
+
+    net = tiny(pose_head="dense", confidence_weight=0.1, rot_weight=0.5)
+    b = batch_for(net, B=2, S=32)
+    assert b["model_points"].shape[1] <= 100  # no subsampling of the model points
+    torch.manual_seed(3)
+    R = torch.linalg.qr(torch.randn(2, 3, 3, 3)).Q
+    R = R * torch.linalg.det(R)[..., None, None]  # proper rotations
+    t = torch.randn(2, 3, 3) * 0.1
+    c = torch.tensor([[0.2, 0.5, 0.9], [0.4, 0.4, 0.7]])
+    pose = _Pose(R[:, 0], t[:, 0], DenseOutput(R, t, c))
+    loss, lrot = net._pose_loss(pose, b)
+    expected, rots = 0.0, []
+    for row in range(2):
+        for s in range(3):
+            args = (b["model_points"][row : row + 1], R[row, s : s + 1], t[row, s : s + 1])
+            gt = (b["R"][row : row + 1], b["t"][row : row + 1], b["symmetric"][row : row + 1])
+            add = pose_loss(*args, *gt)[0]
+            rot = rotation_loss(R[row, s : s + 1], gt[0], gt[2])[0]
+            rots.append(rot)
+            expected += (add + 0.5 * rot) * c[row, s] - 0.1 * torch.log(c[row, s])
+    torch.testing.assert_close(loss, expected / 6)
+    torch.testing.assert_close(lrot, torch.stack(rots).mean())
+
+
+@pytest.mark.parametrize("head", ["global", "dense"])
+def test_short_training_run_lowers_each_loss(head):
     torch.manual_seed(0)
-    net = tiny()
+    net = tiny(pose_head=head)
     b = batch_for(net, B=4, B3=4, S=32, seed=1)
 
     def run(stage, steps, lr):

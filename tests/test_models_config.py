@@ -15,6 +15,7 @@ def test_defaults_are_the_paper_settings():
     assert ModelConfig.paper() == cfg
     assert cfg.feature_dims == 3 * 1024
     assert ModelConfig(no_cass=True).feature_dims == 2 * 1024
+    assert cfg.pose_head == "global"  # the paper's single pose per instance
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
@@ -61,6 +62,9 @@ def test_unknown_key_is_named():
         ("template_axes", [1.0, 0.0, 1.0], "positive"),
         ("pool", "sum", "mean"),
         ("geo_pool", "sum", "mean"),
+        ("pose_head", "voting", "global"),
+        ("dense_points", 0, "positive integer"),
+        ("confidence_weight", -0.1, ">= 0"),
         ("kl_weight", -1.0, ">= 0"),
         ("kl_weight", True, "a number"),
     ],

@@ -6,6 +6,7 @@ import torch
 from cass.errors import InputError
 from cass.losses import quaternion_to_matrix, rotation_6d_to_matrix
 from cass.models import (
+    DensePoseHead,
     FoldingDecoder,
     LatentHead,
     ModelConfig,
@@ -235,3 +236,37 @@ def test_pose_head_rejects_bad_class_ids_and_widths():
         head(torch.randn(2, 2 * N), torch.tensor([7, 3]))
     with pytest.raises(InputError, match=rf"\(B, {2 * N}\)"):
         head(torch.randn(2, 3 * N), torch.tensor([1, 3]))
+
+
+@pytest.mark.parametrize("rotation, width", [("quaternion", 4), ("6d", 6)])
+def test_dense_pose_head_votes_per_point_for_the_rows_class(rotation, width):
+    B, S, C, K = 2, 5, 7, CFG.num_classes
+    head = DensePoseHead(3 * N, C, CFG.pose_hidden, K, rotation)
+    feats, per_point = torch.randn(B, 3 * N), torch.randn(B, C, S)
+    cls = torch.tensor([2, 5])
+    out = head(feats, per_point, cls)
+    assert out.R.shape == (B, S, 3, 3) and out.offset.shape == (B, S, 3)
+    assert out.confidence.shape == (B, S)
+    assert bool(((out.confidence > 0) & (out.confidence < 1)).all())
+    to_matrix = quaternion_to_matrix if rotation == "quaternion" else rotation_6d_to_matrix
+    for b in range(B):
+        for s in range(S):  # one point alone: its own feature next to the global one
+            x = torch.cat([per_point[b, :, s], feats[b]])[None, :, None]
+            k = int(cls[b]) - 1
+            raw_r = head.rotation(x).view(K, width)[k]
+            if rotation == "quaternion":
+                raw_r = raw_r / raw_r.norm()
+            torch.testing.assert_close(out.R[b, s], to_matrix(raw_r[None])[0])
+            torch.testing.assert_close(out.offset[b, s], head.translation(x).view(K, 3)[k])
+            conf = torch.sigmoid(head.confidence(x).view(K)[k])
+            torch.testing.assert_close(out.confidence[b, s], conf)
+
+
+def test_dense_pose_head_rejects_bad_widths():
+    head = DensePoseHead(2 * N, 4, CFG.pose_hidden, 6)
+    with pytest.raises(InputError, match=r"point features of shape \(2, 4, S\)"):
+        head(torch.randn(2, 2 * N), torch.randn(2, 5, 3), torch.tensor([1, 3]))
+    with pytest.raises(InputError, match=rf"\(B, {2 * N}\)"):
+        head(torch.randn(2, N), torch.randn(2, 4, 3), torch.tensor([1, 3]))
+    with pytest.raises(InputError, match=r"1\.\.6"):
+        head(torch.randn(2, 2 * N), torch.randn(2, 4, 3), torch.tensor([0, 3]))

@@ -5,7 +5,8 @@ Public API::
     ModelConfig, PRESETS                      configuration and presets (tiny, cpu, paper)
     CassNet, count_parameters                 the assembled network
     PointNetEncoder, FoldingDecoder, PhotometricCNN, PhotometricFeature,
-    RGBDEncoder, ShapeVAE, LatentHead, Latent, PoseHead, PoseOutput
+    RGBDEncoder, ShapeVAE, LatentHead, Latent, PoseHead, PoseOutput,
+    DensePoseHead, DenseOutput
     check_batch, example_batch, KEYS_STAGE, KEYS_SHAPES, KEYS_PREDICT   the batch contract
 
 Losses are in :mod:`cass.losses`.
@@ -17,7 +18,7 @@ from cass.models.config import PRESETS, ModelConfig
 from cass.models.folding import FoldingDecoder, template_points
 from cass.models.photometric import PhotometricCNN, PhotometricFeature, gather_pixels
 from cass.models.pointnet import PointNetEncoder
-from cass.models.pose_head import PoseHead, PoseOutput
+from cass.models.pose_head import DenseOutput, DensePoseHead, PoseHead, PoseOutput
 from cass.models.rgbd_encoder import RGBDEncoder
 from cass.models.vae import Latent, LatentHead, ShapeVAE
 
@@ -27,6 +28,8 @@ __all__ = [
     "KEYS_STAGE",
     "PRESETS",
     "CassNet",
+    "DenseOutput",
+    "DensePoseHead",
     "FoldingDecoder",
     "Latent",
     "LatentHead",

@@ -8,6 +8,8 @@ Data flow (paper sections 3.1-3.3)::
     rgb, choose --PhotometricFeature--> F_pho                     (separate CNN)
     points - centroid --PointNet(shared, or separate: no_dm), geo_pool--> F_geo
     [F_vf, F_pho, F_geo] --PoseHead--> R, offset;  t = centroid + offset
+    or (pose_head: dense) [F_geo per point, F_vf, F_pho, F_geo] --DensePoseHead--> a vote
+        (R, offset, confidence) per point;  t = point + offset; the most confident wins
 
 Training runs in three stages (paper 3.4): 1 trains the VAE, decoder and RGB-D encoder on
 L_CASS; 2 freezes them and trains F_pho's CNN and the pose head on L_pose; 3 fine-tunes
@@ -29,8 +31,8 @@ from cass.models.batch import KEYS_PREDICT, KEYS_SHAPES, KEYS_STAGE, check_batch
 from cass.models.config import ModelConfig
 from cass.models.folding import FoldingDecoder
 from cass.models.photometric import PhotometricFeature
-from cass.models.pointnet import PointNetEncoder
-from cass.models.pose_head import PoseHead
+from cass.models.pointnet import PointNetEncoder, pool_points
+from cass.models.pose_head import DenseOutput, DensePoseHead, PoseHead
 from cass.models.rgbd_encoder import RGBDEncoder
 from cass.models.vae import Latent, ShapeVAE
 
@@ -42,6 +44,12 @@ STAGES = (1, 2, 3)
 class _Pose(NamedTuple):
     R: Tensor  # (B, 3, 3)
     t: Tensor  # (B, 3)
+    votes: DenseOutput | None = None  # dense head: R (B,S,3,3), t (B,S,3), confidence (B,S)
+
+
+# model points (a random subset) in each dense vote's L_pose: ADD-S compares B * S * M^2
+# pairs, 16 * 64 * 500^2 = 256M at the cpu preset's batch with all M = 500
+_DENSE_LOSS_POINTS = 100
 
 
 class CassNet(nn.Module):
@@ -56,7 +64,8 @@ class CassNet(nn.Module):
     - ``pho_feature``: :class:`PhotometricFeature`, F_pho (its own CNN).
     - ``geo_encoder``: a separate :class:`PointNetEncoder` for F_geo, only with ``no_dm``
       (otherwise ``None`` and F_geo uses ``vae.encoder``).
-    - ``pose_head``: :class:`PoseHead`.
+    - ``pose_head``: :class:`PoseHead`, or :class:`DensePoseHead` with ``pose_head:
+      dense``.
 
     Args:
         cfg: the :class:`ModelConfig`.
@@ -87,7 +96,14 @@ class CassNet(nn.Module):
         )
         self.pho_feature = PhotometricFeature(n, cfg.pose_pho_channels, cfg.cnn_dims)
         self.geo_encoder = PointNetEncoder(cfg.pointnet_dims, n, cfg.pool) if cfg.no_dm else None
-        self.pose_head = PoseHead(cfg.feature_dims, cfg.pose_hidden, cfg.num_classes, cfg.rotation)
+        if cfg.pose_head == "dense":
+            self.pose_head = DensePoseHead(
+                cfg.feature_dims, n, cfg.pose_hidden, cfg.num_classes, cfg.rotation
+            )
+        else:
+            self.pose_head = PoseHead(
+                cfg.feature_dims, cfg.pose_hidden, cfg.num_classes, cfg.rotation
+            )
         self._stage: int | None = None
 
     # ------------------------------------------------------------------ stages
@@ -224,12 +240,8 @@ class CassNet(nn.Module):
             out.update({k: v.detach() for k, v in terms.items()})
         if need_pose:
             pose = self._pose(batch, rgbd)
-            lp = pose_loss(
-                batch["model_points"], pose.R, pose.t, batch["R"], batch["t"], batch["symmetric"]
-            ).mean()
-            if cfg.rot_weight > 0:
-                lrot = rotation_loss(pose.R, batch["R"], batch["symmetric"]).mean()
-                lp = lp + cfg.rot_weight * lrot
+            lp, lrot = self._pose_loss(pose, batch)
+            if lrot is not None:
                 out["rot"] = lrot.detach()
             loss = loss + (cfg.pose_weight if stage == 3 else 1.0) * lp
             out["pose"] = lp.detach()
@@ -286,9 +298,49 @@ class CassNet(nn.Module):
         centroid = points.mean(dim=1)
         feats = [] if self.cfg.no_cass else [rgbd.mu]
         feats.append(self.pho_feature(batch["rgb"], batch["choose"]))
-        feats.append(self.geometry_encoder(points - centroid.unsqueeze(1), self.cfg.geo_pool))
-        head = self.pose_head(torch.cat(feats, dim=1), batch["class_id"])
-        return _Pose(head.R, centroid + head.offset)
+        per_point = self.geometry_encoder.point_features(points - centroid.unsqueeze(1))
+        feats.append(pool_points(per_point, self.cfg.geo_pool))
+        features = torch.cat(feats, dim=1)
+        if not isinstance(self.pose_head, DensePoseHead):
+            head = self.pose_head(features, batch["class_id"])
+            return _Pose(head.R, centroid + head.offset)
+        if self.pose_head.training and self.cfg.dense_points < points.shape[1]:
+            pick = torch.randperm(points.shape[1], device=points.device)[: self.cfg.dense_points]
+            points, per_point = points[:, pick], per_point[:, :, pick]
+        votes = self.pose_head(features, per_point, batch["class_id"])
+        votes = votes._replace(offset=points + votes.offset)  # translation of each vote
+        best = votes.confidence.argmax(dim=1)
+        rows = torch.arange(points.shape[0], device=points.device)
+        return _Pose(votes.R[rows, best], votes.offset[rows, best], votes)
+
+    def _pose_loss(self, pose: _Pose, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
+        """L_pose (and its rotation term, if weighted); for dense votes, DenseFusion's
+        confidence-weighted mean ``mean(L_s * c_s - w * log c_s)`` over the votes."""
+        cfg = self.cfg
+        model_points, R_gt, t_gt, sym = (batch[k] for k in ("model_points", "R", "t", "symmetric"))
+        if pose.votes is None:
+            R, t = pose.R, pose.t
+        else:
+            B, S = pose.votes.confidence.shape
+            if model_points.shape[1] > _DENSE_LOSS_POINTS:
+                keep = torch.randperm(model_points.shape[1], device=model_points.device)
+                model_points = model_points[:, keep[:_DENSE_LOSS_POINTS]]
+
+            def per_vote(x: Tensor) -> Tensor:  # (B, ...) -> (B * S, ...)
+                return x.unsqueeze(1).expand(B, S, *x.shape[1:]).reshape(B * S, *x.shape[1:])
+
+            model_points, R_gt, t_gt, sym = map(per_vote, (model_points, R_gt, t_gt, sym))
+            R, t = pose.votes.R.reshape(B * S, 3, 3), pose.votes.offset.reshape(B * S, 3)
+        per_row = pose_loss(model_points, R, t, R_gt, t_gt, sym)
+        lrot = None
+        if cfg.rot_weight > 0:
+            rot_rows = rotation_loss(R, R_gt, sym)
+            per_row = per_row + cfg.rot_weight * rot_rows
+            lrot = rot_rows.mean()
+        if pose.votes is None:
+            return per_row.mean(), lrot
+        c = pose.votes.confidence.reshape(-1)
+        return (per_row * c - cfg.confidence_weight * torch.log(c)).mean(), lrot
 
     # ------------------------------------------------------------------ inference
 

@@ -22,12 +22,13 @@ from typing import Any
 
 from cass.errors import InputError
 
-__all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS", "GEO_POOLS", "ROTATIONS"]
+__all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS", "GEO_POOLS", "ROTATIONS", "POSE_HEADS"]
 
 TEMPLATES = ("ellipsoid", "sphere")
 POOLS = ("mean", "max")
 GEO_POOLS = (*POOLS, "mean+max")
 ROTATIONS = ("quaternion", "6d")
+POSE_HEADS = ("global", "dense")
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,21 @@ class ModelConfig:
             (Zhou et al.'s continuous representation, our choice for ``cpu``): on frozen
             stage-1 features of the ``cpu`` preset, a head trained for 3,000 steps at batch
             32 reached a 17.2 degree median test error with 6D against 22.7 with quaternions.
+        pose_head: ``"global"`` (the paper: one pose per instance from the pooled features)
+            or ``"dense"`` (our addition, DenseFusion's per-point voting): every observed
+            point's F_geo feature, concatenated with the global [F_vf, F_pho, F_geo], gives
+            a rotation, a translation offset from that point and a confidence; training
+            weighs each vote's L_pose by its confidence, minus ``confidence_weight * log
+            c``, and inference keeps the most confident vote. A pooled feature averages
+            away small asymmetric parts (a mug's handle, a camera's lens); per-point votes
+            near them still see them. On the bundled model's frozen F_vf and F_pho with a
+            separate max-pooled PointNet for F_geo (3,000 steps at batch 32, a scratch
+            harness in issue #4's notes), it cut the median test rotation error from 12.3
+            to 8.1 degrees (mug 48 to 33, laptop 18 to 11, camera 29 to 27).
+        dense_points: votes trained per instance (a random subset of the observed points,
+            to bound the cost); inference uses every observed point.
+        confidence_weight: ``w`` of the dense head's ``- w * log c`` term (DenseFusion
+            0.015).
         num_classes: number of object classes; class ids are ``1..num_classes``.
         kl_weight: beta, the weight of the KL term in L_CASS. Chamfer is in square metres
             and the KL in nats summed over channels, so beta is small. A short experiment
@@ -118,6 +134,9 @@ class ModelConfig:
     template_axes: tuple[float, float, float] = (1.0, 0.75, 0.5)
     pose_hidden: tuple[int, ...] = (640, 256, 128)
     rotation: str = "quaternion"
+    pose_head: str = "global"
+    dense_points: int = 64
+    confidence_weight: float = 0.015
     num_classes: int = 6
     kl_weight: float = 1e-6
     logvar_init: float = -4.0
@@ -158,13 +177,20 @@ class ModelConfig:
                 f"model config key 'rotation': expected one of {list(ROTATIONS)}, got "
                 f"{self.rotation!r}"
             )
-        for name, allowed in (("pool", POOLS), ("geo_pool", GEO_POOLS)):
+        for name, allowed in (("pool", POOLS), ("geo_pool", GEO_POOLS), ("pose_head", POSE_HEADS)):
             if getattr(self, name) not in allowed:
                 raise InputError(
                     f"model config key {name!r}: expected one of {list(allowed)}, got "
                     f"{getattr(self, name)!r}"
                 )
-        for name in ("kl_weight", "box_weight", "pose_weight", "rot_weight", "code_weight"):
+        for name in (
+            "kl_weight",
+            "box_weight",
+            "pose_weight",
+            "rot_weight",
+            "code_weight",
+            "confidence_weight",
+        ):
             if getattr(self, name) < 0:
                 raise InputError(f"model config key {name!r}: expected >= 0")
 

@@ -96,9 +96,13 @@ class PointNetEncoder(nn.Module):
             ``(B, C)`` pooled global features, ``C = out_dim`` (``2 * out_dim`` for
             ``"mean+max"``).
         """
+        return pool_points(self.point_features(points), pool or self.pool)
+
+    def point_features(self, points: Tensor) -> Tensor:
+        """The per-point features before pooling: ``(B, P, 3)`` -> ``(B, C, P)``."""
         if points.ndim != 3 or points.shape[-1] != 3 or points.shape[1] == 0:
             raise InputError(
                 f"PointNetEncoder: expected points of shape (B, P, 3), P > 0, got "
                 f"{tuple(points.shape)}"
             )
-        return pool_points(self.mlp(points.transpose(1, 2)), pool or self.pool)
+        return self.mlp(points.transpose(1, 2))

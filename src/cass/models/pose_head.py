@@ -22,7 +22,7 @@ from cass.errors import InputError
 from cass.losses import quaternion_to_matrix, rotation_6d_to_matrix
 from cass.models.config import ROTATIONS
 
-__all__ = ["PoseHead", "PoseOutput"]
+__all__ = ["PoseHead", "PoseOutput", "DensePoseHead", "DenseOutput"]
 
 _WIDTH = {"quaternion": 4, "6d": 6}  # numbers per class of each of ROTATIONS
 
@@ -37,6 +37,43 @@ class PoseOutput(NamedTuple):
 
     R: Tensor
     offset: Tensor
+
+
+class DenseOutput(NamedTuple):
+    """The dense pose head's per-point votes.
+
+    Attributes:
+        R: ``(B, S, 3, 3)`` object-to-camera rotation of each vote.
+        offset: ``(B, S, 3)`` translation relative to each vote's point, metres.
+        confidence: ``(B, S)`` in (0, 1).
+    """
+
+    R: Tensor
+    offset: Tensor
+    confidence: Tensor
+
+
+def _to_matrix(raw: Tensor, representation: str) -> Tensor:
+    """``(..., 4)`` quaternions or ``(..., 6)`` 6D vectors -> ``(..., 3, 3)`` rotations."""
+    lead = raw.shape[:-1]
+    raw = raw.reshape(-1, raw.shape[-1])
+    if representation == "6d":
+        R = rotation_6d_to_matrix(raw)
+    else:
+        R = quaternion_to_matrix(raw / raw.norm(dim=1, keepdim=True).clamp_min(1e-8))
+    return R.view(*lead, 3, 3)
+
+
+def _check_class_id(class_id: Tensor, B: int, num_classes: int) -> None:
+    if tuple(class_id.shape) != (B,) or class_id.dtype != torch.long:
+        raise InputError(
+            f"class_id: expected a long tensor of shape ({B},), got {class_id.dtype} "
+            f"{tuple(class_id.shape)}"
+        )
+    if B and (int(class_id.min()) < 1 or int(class_id.max()) > num_classes):
+        raise InputError(
+            f"class_id: expected ids in 1..{num_classes}, got {sorted(set(class_id.tolist()))}"
+        )
 
 
 def _branch(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
@@ -94,22 +131,93 @@ class PoseHead(nn.Module):
                 f"PoseHead: expected features of shape (B, {self.in_dim}), got "
                 f"{tuple(features.shape)}"
             )
-        if tuple(class_id.shape) != (B,) or class_id.dtype != torch.long:
-            raise InputError(
-                f"class_id: expected a long tensor of shape ({B},), got {class_id.dtype} "
-                f"{tuple(class_id.shape)}"
-            )
-        if B and (int(class_id.min()) < 1 or int(class_id.max()) > self.num_classes):
-            raise InputError(
-                f"class_id: expected ids in 1..{self.num_classes}, got "
-                f"{sorted(set(class_id.tolist()))}"
-            )
+        _check_class_id(class_id, B, self.num_classes)
         x = features.unsqueeze(2)  # (B, F, 1)
         rows = torch.arange(B, device=features.device)
         k = class_id - 1
         raw = self.rotation(x).view(B, self.num_classes, -1)[rows, k]
         offset = self.translation(x).view(B, self.num_classes, 3)[rows, k]
-        if self.representation == "6d":
-            return PoseOutput(rotation_6d_to_matrix(raw), offset)
-        q = raw / raw.norm(dim=1, keepdim=True).clamp_min(1e-8)
-        return PoseOutput(quaternion_to_matrix(q), offset)
+        return PoseOutput(_to_matrix(raw, self.representation), offset)
+
+
+class DensePoseHead(nn.Module):
+    """DenseFusion-style per-point votes: a rotation, an offset and a confidence per point.
+
+    Each point's input is its own per-point feature concatenated with the instance's
+    global feature; three branches of 1x1 convolutions (as :class:`PoseHead`'s) give one
+    prediction per class and the row's class selects its own.
+
+    Args:
+        in_dim: F, the global feature width (``ModelConfig.feature_dims``).
+        point_dim: C, the per-point feature width.
+        hidden: hidden widths of each branch.
+        num_classes: K; class ids are ``1..K``.
+        rotation: ``"quaternion"`` or ``"6d"``.
+
+    Shapes:
+        ``forward(features, point_features, class_id)``: ``(B, F)``, ``(B, C, S)``,
+        ``(B,)`` long -> :class:`DenseOutput` with ``(B, S, 3, 3)``, ``(B, S, 3)``,
+        ``(B, S)``.
+    """
+
+    def __init__(
+        self,
+        in_dim: int,
+        point_dim: int,
+        hidden: Sequence[int],
+        num_classes: int,
+        rotation: str = "quaternion",
+    ) -> None:
+        super().__init__()
+        if rotation not in ROTATIONS:
+            raise InputError(
+                f"DensePoseHead rotation: expected one of {list(ROTATIONS)}, got {rotation!r}"
+            )
+        self.in_dim, self.point_dim = int(in_dim), int(point_dim)
+        self.num_classes = int(num_classes)
+        self.representation = rotation
+        width = in_dim + point_dim
+        self.rotation = _branch(width, hidden, _WIDTH[rotation] * num_classes)
+        self.translation = _branch(width, hidden, 3 * num_classes)
+        self.confidence = _branch(width, hidden, num_classes)
+
+    def forward(self, features: Tensor, point_features: Tensor, class_id: Tensor) -> DenseOutput:
+        """Every point's vote for its row's class.
+
+        Args:
+            features: ``(B, F)`` global [F_vf, F_pho, F_geo].
+            point_features: ``(B, C, S)`` per-point features of S observed points.
+            class_id: ``(B,)`` long class ids in ``1..num_classes``.
+
+        Returns:
+            :class:`DenseOutput`.
+        """
+        B = features.shape[0]
+        if features.ndim != 2 or features.shape[1] != self.in_dim:
+            raise InputError(
+                f"DensePoseHead: expected features of shape (B, {self.in_dim}), got "
+                f"{tuple(features.shape)}"
+            )
+        if (
+            point_features.ndim != 3
+            or point_features.shape[:2] != (B, self.point_dim)
+            or point_features.shape[2] == 0
+        ):
+            raise InputError(
+                f"DensePoseHead: expected point features of shape ({B}, {self.point_dim}, S), "
+                f"S > 0, got {tuple(point_features.shape)}"
+            )
+        _check_class_id(class_id, B, self.num_classes)
+        S = point_features.shape[2]
+        x = torch.cat([point_features, features.unsqueeze(2).expand(-1, -1, S)], dim=1)
+        rows = torch.arange(B, device=features.device)
+        k = class_id - 1
+
+        def per_class(branch: nn.Module) -> Tensor:  # (B, S, width)
+            out = branch(x).view(B, self.num_classes, -1, S)[rows, k]
+            return out.transpose(1, 2)
+
+        R = _to_matrix(per_class(self.rotation), self.representation)
+        offset = per_class(self.translation)
+        confidence = torch.sigmoid(per_class(self.confidence).squeeze(2))
+        return DenseOutput(R, offset, confidence)
