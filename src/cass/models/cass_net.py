@@ -339,7 +339,8 @@ class CassNet(nn.Module):
             lrot = rot_rows.mean()
         if pose.votes is None:
             return per_row.mean(), lrot
-        c = pose.votes.confidence.reshape(-1)
+        # float32 and a floor: a half-precision sigmoid underflows to 0 and its log to -inf
+        c = pose.votes.confidence.reshape(-1).float().clamp_min(1e-6)
         return (per_row * c - cfg.confidence_weight * torch.log(c)).mean(), lrot
 
     # ------------------------------------------------------------------ inference
