@@ -2,6 +2,9 @@
 memory and parameter counts.
 
     python benchmarks/bench_train.py [--presets tiny,cpu] [--steps 20] [--threads 2]
+    python benchmarks/bench_train.py --presets cpu,cpu:pose_head=dense:no_dm=true
+
+A preset may carry model-config overrides after colons, to time variants in one run.
 
 Synthetic batches of the real shapes (``cass.models.batch.example_batch``), so the figures
 are the model's cost alone; data loading from the instance cache adds ~4 ms per instance.
@@ -17,6 +20,7 @@ import statistics
 import time
 
 import torch
+import yaml
 
 from cass.models import CassNet, ModelConfig, count_parameters
 from cass.models.batch import example_batch
@@ -53,8 +57,11 @@ def main() -> None:
     print("| preset | params | stage | step (batch 8) | samples/s |")
     print("|---|---:|---|---:|---:|")
     infer_rows = []
-    for name in args.presets.split(","):
-        cfg = ModelConfig.preset(name)
+    for spec in args.presets.split(","):
+        name, *pairs = spec.split(":")
+        overrides = dict(p.split("=", 1) for p in pairs)
+        cfg = ModelConfig.preset(name, **{k: yaml.safe_load(v) for k, v in overrides.items()})
+        label = spec.replace(":", " ")
         net = CassNet(cfg)
         params = count_parameters(net)["total"]
         S = CROPS[name]
@@ -64,7 +71,7 @@ def main() -> None:
             params_stage = [p for p in net.parameters() if p.requires_grad]
             opt = torch.optim.Adam(params_stage, lr=1e-4)
             t = timed(train_step, args.steps, net, batch, stage, opt)
-            print(f"| {name} | {params:,} | {stage} | {t * 1000:.0f} ms | {8 / t:.1f} |")
+            print(f"| {label} | {params:,} | {stage} | {t * 1000:.0f} ms | {8 / t:.1f} |")
         net.eval()
         one = {
             k: v[:1]
@@ -75,7 +82,7 @@ def main() -> None:
         with torch.no_grad():
             t1 = timed(net.predict, args.steps, one)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        infer_rows.append((name, t1, peak, before))
+        infer_rows.append((label, t1, peak, before))
     print()
     print("| preset | inference per object (batch 1) | process peak RSS |")
     print("|---|---:|---:|")
