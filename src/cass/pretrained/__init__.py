@@ -1,7 +1,8 @@
 """The bundled model and segmenter, shipped inside the package.
 
-``cass_cpu.pt`` is the ``cpu`` preset trained on our generated data and ``segmenter.pt``
-the builtin segmenter; README ("The bundled model") gives the commands that made them and
+``cass_cpu.pt`` is the ``cpu`` preset with the dense pose head (``pose_head: dense``,
+``no_dm``, ``geo_pool: max``; its checkpoint carries that config) trained on our generated
+data, and ``segmenter.pt`` the builtin segmenter; README ("The bundled model") gives the commands that made them and
 the metrics they reach.
 """
 
@@ -17,7 +18,7 @@ __all__ = ["model_path", "segmenter_path", "BUNDLED_REFINE"]
 MODEL = "cass_cpu.pt"
 SEGMENTER = "segmenter.pt"
 # what ``refine="auto"`` means for the bundled model: ICP on laptops only, the one class
-# where it helped on the val split (README, "Refinement per class")
+# where it helped on the val split, for this model and the one before it (README)
 BUNDLED_REFINE = "icp:laptop"
 
 
