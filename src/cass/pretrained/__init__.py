@@ -2,8 +2,8 @@
 
 ``cass_cpu.pt`` is the ``cpu`` preset with the dense pose head (``pose_head: dense``,
 ``no_dm``, ``geo_pool: max``; its checkpoint carries that config) trained on our generated
-data, and ``segmenter.pt`` the builtin segmenter; README ("The bundled model") gives the commands that made them and
-the metrics they reach.
+data, and ``segmenter.pt`` the builtin segmenter; README ("The bundled model") gives the
+commands that made them and the metrics they reach.
 """
 
 from __future__ import annotations
