@@ -160,17 +160,15 @@ def config_from_dict(d: dict, source: str = "config") -> TrainConfig:
                 raise InputError(f"{source}: section {key!r} must be a mapping")
             section = getattr(cfg, key)
             names = {f.name for f in dataclasses.fields(section)}
+            values = {}
             for k, v in value.items():
                 if k not in names:
                     raise InputError(
                         f"{source}: unknown key {key}.{k}; expected one of {sorted(names)}"
                     )
-                values = {k: _coerce(v, getattr(section, k), f"{key}.{k}")}
-                if dataclasses.is_dataclass(section) and section.__dataclass_params__.frozen:
-                    section = dataclasses.replace(section, **values)  # validates the values
-                    setattr(cfg, key, section)
-                else:
-                    setattr(section, k, values[k])
+                values[k] = _coerce(v, getattr(section, k), f"{key}.{k}")
+            # replace() also builds frozen sections (augment) and runs their checks
+            setattr(cfg, key, dataclasses.replace(section, **values))
         elif key == "model":
             if not isinstance(value, dict):
                 raise InputError(f"{source}: section 'model' must be a mapping")
