@@ -17,6 +17,7 @@ from cass.losses import (
     rotation_6d_to_matrix,
     rotation_loss,
     squared_distances,
+    view_canonical_flip,
 )
 
 
@@ -328,3 +329,23 @@ def test_rotation_6d_is_proper_and_keeps_the_y_direction():
     torch.testing.assert_close(R[:, :, 1], d6[:, :3] / d6[:, :3].norm(dim=1, keepdim=True))
     with pytest.raises(InputError, match=r"\(\.\.\., 6\)"):
         rotation_6d_to_matrix(torch.zeros(2, 4))
+
+
+def test_view_canonical_flip_turns_only_the_rows_whose_y_faces_away():
+    # camera at the origin looking along +z; the table's up is -y_cam tilted towards the camera
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    upright = torch.tensor([[1.0, 0, 0], [0, -c, s], [0, -s, -c]])  # y = (0, -c, -s): faces us
+    lying_away = torch.tensor([[0.0, 0, 1], [1, 0, 0], [0, 1, 0]])  # y = (0, 0, 1): away
+    lying_across = torch.tensor([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]])  # y = (1, 0, 0)
+    R = torch.stack([upright, lying_away, lying_across, lying_away])
+    t = torch.tensor([[0.0, 0.1, 0.8], [0.0, 0.1, 0.8], [0.3, 0.0, 0.8], [0.0, 0.1, 0.8]])
+    rows = torch.tensor([True, True, True, False])
+    out = view_canonical_flip(R, t, rows)
+    X = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+    torch.testing.assert_close(out[0], upright)  # (R e_y) . t = -0.1 c - 0.8 s < 0: kept
+    torch.testing.assert_close(out[1], lying_away @ X)  # 0.8 > 0: turned end over end
+    torch.testing.assert_close(out[2], lying_across @ X)  # 0.3 > 0: turned
+    torch.testing.assert_close(out[3], lying_away)  # not a row that may turn
+    assert torch.all((out[:, :, 1] * t).sum(1)[rows] <= 0)
+    torch.testing.assert_close(torch.linalg.det(out), torch.ones(4))
+    torch.testing.assert_close(out[:, :, 0], R[:, :, 0])  # the x axis (a mug's handle) stays

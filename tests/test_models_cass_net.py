@@ -371,6 +371,31 @@ def test_dense_loss_is_the_confidence_weighted_vote_loss():
 
 
 @pytest.mark.parametrize("head", ["global", "dense"])
+def test_flip_canonical_turns_the_targets_of_the_flipping_categories_only(head):
+    from cass.losses import view_canonical_flip
+    from cass.models.cass_net import _Pose
+    from cass.models.pose_head import DenseOutput
+
+    plain = tiny(pose_head=head)
+    net = tiny(pose_head=head, flip_canonical=True)
+    b = batch_for(net, B=6, S=32)
+    b["class_id"] = torch.arange(1, 7)  # bottle, bowl, camera, can, laptop, mug
+    X = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+    b["R"] = b["R"] @ X  # half of them face away from the camera after this
+    away = (b["R"][:, :, 1] * b["t"]).sum(1) > 0
+    assert 0 < int(away.sum()) < 6
+    flips = torch.tensor([True, False, False, True, False, True])
+    R, t = b["R"] @ X, b["t"]  # every prediction is the end-over-end turn of the truth
+    votes = DenseOutput(R.unsqueeze(1), t.unsqueeze(1), torch.ones(6, 1))
+    pose = _Pose(R, t, votes if head == "dense" else None)
+    canonical = dict(b, R=view_canonical_flip(b["R"], b["t"], flips))
+    torch.testing.assert_close(net._pose_loss(pose, b), plain._pose_loss(pose, canonical))
+    # the targets that changed are exactly the flipping categories' rows facing away
+    changed = (canonical["R"] - b["R"]).abs().amax(dim=(1, 2)) > 0
+    assert torch.equal(changed, flips & away)
+
+
+@pytest.mark.parametrize("head", ["global", "dense"])
 def test_short_training_run_lowers_each_loss(head):
     torch.manual_seed(0)
     net = tiny(pose_head=head)

@@ -18,6 +18,10 @@ A shape's size is the extent of that box, ``(sx, sy, sz)``. Per category:
 
 Symmetry (used identically by losses and metrics): bottle, bowl and can are treated as
 rotationally symmetric about y; a mug only when its handle is not visible in the image.
+
+End-over-end look-alikes (used only by a training loss, never by the metrics): a bottle,
+a can or a mug lying on its side looks nearly the same turned end over end (a half-turn
+about x), so a partial view may not tell the two poses apart.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ __all__ = [
     "CATEGORIES",
     "NAMES",
     "BG_ID",
+    "FLIP_IDS",
     "by_id",
     "by_name",
     "is_symmetric",
@@ -50,22 +55,27 @@ class Category:
         synset: ShapeNetCore synset id (folder name) of the category.
         symmetry: ``"y"`` if rotationally symmetric about the canonical y axis,
             ``"y_if_handle_hidden"`` for mugs, ``None`` otherwise.
+        flips: whether the shape looks nearly alike after a half-turn about the canonical
+            x axis (end over end), which ``model.flip_canonical`` takes into account.
     """
 
     id: int
     name: str
     synset: str
     symmetry: str | None
+    flips: bool = False
 
 
 CATEGORIES: tuple[Category, ...] = (
-    Category(1, "bottle", "02876657", "y"),
+    Category(1, "bottle", "02876657", "y", flips=True),
     Category(2, "bowl", "02880940", "y"),
     Category(3, "camera", "02942699", None),
-    Category(4, "can", "02946921", "y"),
+    Category(4, "can", "02946921", "y", flips=True),
     Category(5, "laptop", "03642806", None),
-    Category(6, "mug", "03797390", "y_if_handle_hidden"),
+    Category(6, "mug", "03797390", "y_if_handle_hidden", flips=True),
 )
+#: class ids of the categories with ``flips``
+FLIP_IDS: tuple[int, ...] = tuple(c.id for c in CATEGORIES if c.flips)
 
 NAMES: tuple[str, ...] = tuple(c.name for c in CATEGORIES)
 _BY_ID = {c.id: c for c in CATEGORIES}

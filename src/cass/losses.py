@@ -231,6 +231,29 @@ def rotation_loss(R_pred: Tensor, R_gt: Tensor, symmetric: Tensor) -> Tensor:
     return torch.where(symmetric.to(torch.bool), axis, full)
 
 
+def view_canonical_flip(R_gt: Tensor, t_gt: Tensor, rows: Tensor) -> Tensor:
+    """Of a pose and its end-over-end turn, the one whose y axis faces the camera.
+
+    For ``rows``, ``R*`` becomes ``R* X`` (``X = diag(1, -1, -1)``, a half-turn about the
+    canonical x axis) when ``R*``'s y axis points away from the camera, ``(R* e_y) . t* >
+    0``. An object standing on a table seen from above keeps its pose; one lying on its
+    side gets the same target whichever end is which, so a view that cannot tell its ends
+    apart no longer gets two opposite targets.
+
+    Args:
+        R_gt: ``(B, 3, 3)`` rotations, object to camera.
+        t_gt: ``(B, 3)`` translations (the camera is at the origin).
+        rows: ``(B,)`` bool, the rows that may be turned.
+
+    Returns:
+        ``(B, 3, 3)`` rotations.
+    """
+    away = (R_gt[:, :, 1] * t_gt).sum(dim=1) > 0
+    sign = torch.ones_like(R_gt[:, 0])  # (B, 3): the column signs of X, or of I
+    sign[:, 1:] = torch.where((rows & away).unsqueeze(1), -1.0, 1.0).to(sign)
+    return R_gt * sign.unsqueeze(1)
+
+
 def quaternion_to_matrix(q: Tensor) -> Tensor:
     """Quaternions ``(w, x, y, z)`` to rotation matrices; non-unit (non-zero) inputs are fine.
 

@@ -25,8 +25,15 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
+from cass.categories import FLIP_IDS
 from cass.errors import InputError
-from cass.losses import box_extent_loss, chamfer_distance, pose_loss, rotation_loss
+from cass.losses import (
+    box_extent_loss,
+    chamfer_distance,
+    pose_loss,
+    rotation_loss,
+    view_canonical_flip,
+)
 from cass.models.batch import KEYS_PREDICT, KEYS_SHAPES, KEYS_STAGE, check_batch
 from cass.models.config import ModelConfig
 from cass.models.folding import FoldingDecoder
@@ -315,9 +322,13 @@ class CassNet(nn.Module):
 
     def _pose_loss(self, pose: _Pose, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
         """L_pose (and its rotation term, if weighted); for dense votes, DenseFusion's
-        confidence-weighted mean ``mean(L_s * c_s - w * log c_s)`` over the votes."""
+        confidence-weighted mean ``mean(L_s * c_s - w * log c_s)`` over the votes. With
+        ``flip_canonical`` the ``flips`` categories' targets are turned to face the camera."""
         cfg = self.cfg
         model_points, R_gt, t_gt, sym = (batch[k] for k in ("model_points", "R", "t", "symmetric"))
+        if cfg.flip_canonical:
+            flips = torch.isin(batch["class_id"], torch.tensor(FLIP_IDS, device=R_gt.device))
+            R_gt = view_canonical_flip(R_gt, t_gt, flips)
         if pose.votes is None:
             R, t = pose.R, pose.t
         else:
@@ -331,6 +342,7 @@ class CassNet(nn.Module):
 
             model_points, R_gt, t_gt, sym = map(per_vote, (model_points, R_gt, t_gt, sym))
             R, t = pose.votes.R.reshape(B * S, 3, 3), pose.votes.offset.reshape(B * S, 3)
+
         per_row = pose_loss(model_points, R, t, R_gt, t_gt, sym)
         lrot = None
         if cfg.rot_weight > 0:

@@ -112,6 +112,14 @@ class ModelConfig:
             preset, a pose head trained on ADD alone stayed at a 137 degree median error
             in one of two trials (6D output), and reached 16 degrees with this term at 0.05
             where ADD alone gave 32 (quaternion output, 3,000 steps at batch 32).
+        flip_canonical: train the categories with ``flips`` in :mod:`cass.categories`
+            (bottle, can, mug) on the end-over-end turn of their pose whose y axis faces
+            the camera (:func:`cass.losses.view_canonical_flip`; our addition; false gives
+            the paper's loss). Upright objects seen from above keep their pose. Without
+            it, a lying can whose two ends the view cannot tell apart gets opposite
+            targets whose mean is no pose at all: all 17 lying bottles and 12 lying cans
+            of the test split and 25 of its 27 lying mugs were off by more than 45
+            degrees, predicted upright.
         code_weight: weight of the L2 code loss that replaces batch mixing with ``no_bm``.
         no_cass: Table 3 "w/o CASS": the pose head sees [F_pho, F_geo] only (2N).
         no_dm: "w/o DM": F_geo from a separate PointNet, not the VAE's shared encoder.
@@ -143,6 +151,7 @@ class ModelConfig:
     box_weight: float = 0.0
     pose_weight: float = 1.0
     rot_weight: float = 0.05
+    flip_canonical: bool = False
     code_weight: float = 1.0
     no_cass: bool = False
     no_dm: bool = False
