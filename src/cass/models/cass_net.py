@@ -342,7 +342,6 @@ class CassNet(nn.Module):
 
             model_points, R_gt, t_gt, sym = map(per_vote, (model_points, R_gt, t_gt, sym))
             R, t = pose.votes.R.reshape(B * S, 3, 3), pose.votes.offset.reshape(B * S, 3)
-
         per_row = pose_loss(model_points, R, t, R_gt, t_gt, sym)
         lrot = None
         if cfg.rot_weight > 0:
