@@ -118,7 +118,7 @@ class ModelConfig:
             the paper's loss). Upright objects seen from above keep their pose. Without
             it, a lying can whose two ends the view cannot tell apart gets opposite
             targets whose mean is no pose at all: all 17 lying bottles and 12 lying cans
-            of the test split and 24 of its 27 lying mugs were off by more than 45
+            of the test split and 26 of its 28 lying mugs were off by more than 45
             degrees, predicted upright. Fine-tuning the bundled model with it for 3,500
             iterations did not fix them yet (1, 0 and 1 within 10 degrees).
         code_weight: weight of the L2 code loss that replaces batch mixing with ``no_bm``.
