@@ -385,6 +385,7 @@ def test_flip_canonical_turns_the_targets_of_the_flipping_categories_only(head):
     away = (b["R"][:, :, 1] * b["t"]).sum(1) > 0
     assert 0 < int(away.sum()) < 6
     flips = torch.tensor([True, False, False, True, False, True])
+    assert bool((flips & away).any())  # some targets do turn, or the comparison is idle
     R, t = b["R"] @ X, b["t"]  # every prediction is the end-over-end turn of the truth
     votes = DenseOutput(R.unsqueeze(1), t.unsqueeze(1), torch.ones(6, 1))
     pose = _Pose(R, t, votes if head == "dense" else None)
