@@ -19,21 +19,20 @@ import numpy as np
 
 from cass.evaluation.io import load_results
 from cass.evaluation.object_errors import object_errors
+from cass.geometry.rest_pose import LYING_TILT_DEG, tilt_from_table
 
 
 def rest_poses(gt_RTs: np.ndarray, tilt_deg: float) -> list[str]:
     """``"lying"`` or ``"upright"`` for each ``(N, 4, 4)`` ground-truth pose of one frame."""
-    y = gt_RTs[:, :3, 1] / np.linalg.norm(gt_RTs[:, :3, 1], axis=1, keepdims=True)
-    normal = np.median(y, axis=0)
-    normal /= max(np.linalg.norm(normal), 1e-12)
-    angle = np.degrees(np.arccos(np.clip(np.abs(y @ normal), 0.0, 1.0)))
-    return ["lying" if a > tilt_deg else "upright" for a in angle]
+    return ["lying" if a > tilt_deg else "upright" for a in tilt_from_table(gt_RTs[:, :3, :3])]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", help="folder of NOCS result pickles")
-    ap.add_argument("--tilt", type=float, default=45.0, help="degrees from the table normal")
+    ap.add_argument(
+        "--tilt", type=float, default=LYING_TILT_DEG, help="degrees from the table normal"
+    )
     args = ap.parse_args()
     errors = defaultdict(list)
     for frame in load_results(args.results):

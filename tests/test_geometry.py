@@ -12,6 +12,7 @@ from cass.geometry.projection import (
     backproject,
     project,
 )
+from cass.geometry.rest_pose import tilt_from_table
 from cass.geometry.rotations import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
@@ -159,3 +160,21 @@ def test_ransac_umeyama_ignores_outliers():
     assert fit.scale == pytest.approx(0.2, rel=1e-9)
     np.testing.assert_allclose(fit.R, R, atol=1e-9)
     np.testing.assert_array_equal(fit.inliers, ~outliers)
+
+
+def _about_x(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+
+def test_tilt_from_table_hand_case():
+    table = _about_x(-40.0)  # a camera looking down at the table: normal (0, cos 40, -sin 40)
+    upright = [table @ rotation_about_y(a) for a in (0.3, 1.7, 4.0)]
+    tilted = table @ _about_x(30.0)
+    lying = table @ _about_x(90.0) @ rotation_about_y(0.5)
+    upside_down = 0.25 * table @ _about_x(180.0)  # a NOCS sR: the scale must not matter
+    R = np.stack([*upright, tilted, lying, upside_down])
+    np.testing.assert_allclose(tilt_from_table(R), [0, 0, 0, 30, 90, 0], atol=1e-6)
+    assert tilt_from_table(np.zeros((0, 3, 3))).shape == (0,)
+    with pytest.raises(ValueError, match=r"\(N, 3, 3\)"):
+        tilt_from_table(np.eye(3))

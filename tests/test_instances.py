@@ -503,3 +503,20 @@ def test_config_sections_name_their_unknown_keys():
             cls.from_dict({"colour": True})
     with pytest.raises(InputError, match=r"^model: unknown key\(s\) \['depth'\]"):
         NetConfig.from_dict({"depth": 3})
+
+
+def test_rotations_and_tilts_from_the_cache_and_the_frames_agree(root, tmp_path, ds):
+    build_instance_cache(root, "train", cache_root=tmp_path, progress=False)
+    cached = InstanceDataset(root, "train", cache_root=tmp_path, **KW)
+    assert cached.uses_cache
+    R = ds.rotations()
+    np.testing.assert_array_equal(R, cached.rotations())
+    for i in range(len(ds)):
+        np.testing.assert_allclose(R[i], ds[i]["R"].numpy(), atol=1e-6)
+    # noise-free scenes: upright objects stand exactly on the table, lying ones at 90 degrees
+    tilts = ds.tilts()
+    np.testing.assert_array_equal(tilts, cached.tilts())
+    lying = tilts > 45
+    assert lying.any() and (~lying).any()
+    np.testing.assert_allclose(tilts[lying], 90, atol=1e-3)
+    np.testing.assert_allclose(tilts[~lying], 0, atol=1e-3)

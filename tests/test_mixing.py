@@ -7,6 +7,7 @@ from torch.utils.data import Dataset
 from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.instances import InstanceDataset
 from cass.datasets.mixing import SHAPE, MixedBatchLoader, MixedBatchSampler, collate_mixed
+from cass.datasets.oversample import RepeatedItems
 from cass.datasets.shape_set import ShapeCloudDataset
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics
@@ -202,3 +203,21 @@ def test_close_turns_a_worker_dying_on_shutdown_into_a_warning(real):
         loader.close()
     assert loader._it is None
     assert next(loader)["rgb"].shape[0] == 2  # a later next starts again
+
+
+def test_repeated_items_draw_chosen_items_more_often_with_fresh_seeds():
+    view = RepeatedItems(Keyed(4), [1, 3, 1, 2])
+    assert len(view) == 7
+    got = [tuple(view[(i, 11)]["key"].tolist()) for i in range(7)]
+    assert [g[0] for g in got] == [0, 1, 1, 1, 2, 3, 3]
+    assert got[0] == (0, 11) and got[1] == (1, 11) and got[4] == (2, 11)  # copy 0: as is
+    assert len({g[1] for g in got[1:4]}) == 3 and got[5][1] != got[6][1]  # copies differ
+    assert got == [tuple(view[(i, 11)]["key"].tolist()) for i in range(7)]  # deterministic
+    ones = RepeatedItems(Keyed(3), [1, 1, 1])
+    assert [ones[(i, 5)]["key"].tolist() for i in range(3)] == [[i, 5] for i in range(3)]
+    with pytest.raises(InputError, match="repeats"):
+        RepeatedItems(Keyed(3), [1, 0, 1])
+    with pytest.raises(InputError, match="repeats"):
+        RepeatedItems(Keyed(3), [1, 1])
+    with pytest.raises(IndexError):
+        view[(7, 0)]

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -370,3 +371,23 @@ def test_exported_weights_hold_what_inference_needs_and_load(data, tmp_path):
     assert Estimator.from_checkpoint(dst, device="cpu").categories == small["categories"]
     with pytest.raises(InputError, match="not found"):
         export_weights(tmp_path / "missing.pt", tmp_path / "x.pt")
+
+
+def test_lying_repeat_draws_lying_instances_more_often(data, tmp_path):
+    from cass.datasets.instances import InstanceDataset
+    from cass.training.distributed import DistInfo
+    from cass.training.trainer import oversample_lying
+
+    ds = InstanceDataset(data, "train", crop_size=32, n_points=64, n_model_points=64)
+    lying = ds.tilts() > 45
+    assert 0 < lying.sum() < len(ds)
+    assert oversample_lying(ds, 1, DistInfo()) is ds
+    view = oversample_lying(ds, 3, DistInfo())
+    assert len(view) == len(ds) + 2 * lying.sum()
+    assert (np.bincount(view.source, minlength=len(ds)) == np.where(lying, 3, 1)).all()
+    for bad in (0, 2.5, True):
+        with pytest.raises(InputError, match="data.lying_repeat"):
+            oversample_lying(ds, bad, DistInfo())
+    out = tmp_path / "run"
+    train(tiny(data, "data.lying_repeat=3", "schedule.stage3=0"), out, progress=False)
+    assert load_checkpoint(out / "checkpoint.pt")["loader"]["n_instances"] == len(view)

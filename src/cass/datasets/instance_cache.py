@@ -364,6 +364,17 @@ class InstanceCache:
             raise self._corrupt(k, path, exc) from None
         return z, self._meta[k]
 
+    def rotation(self, frame: int, row: int) -> np.ndarray:
+        """``(3, 3)`` ground-truth rotation of instance ``row`` of frame ``frame`` (no image
+        is decoded)."""
+        k = frame // self.frames_per_shard
+        _, (small, slots) = self._shard(k)
+        j = slots.get((frame, row))
+        if j is None:
+            path = _shard_path(self.folder, k)
+            raise InputError(f"{path}: no window for frame {frame} row {row}; rebuild the cache")
+        return small["R"][j]
+
     def window(self, frame: int, row: int) -> InstanceWindow:
         """The window of annotated instance ``row`` of frame ``frame`` (split positions)."""
         k = frame // self.frames_per_shard

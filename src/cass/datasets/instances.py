@@ -36,6 +36,7 @@ from cass.datasets.model_points import ModelPointSource
 from cass.datasets.reader import NocsDataset
 from cass.datasets.window import InstanceWindow, window_from_record
 from cass.errors import InputError
+from cass.geometry.rest_pose import tilt_from_table
 
 __all__ = ["InstanceDataset", "AugmentConfig", "build_instance_cache", "collate_instances"]
 
@@ -235,6 +236,30 @@ class InstanceDataset(Dataset):
         if not 0 <= index < len(self):
             raise IndexError(f"instance index {key!r} out of range for {len(self)} items")
         return index, int(epoch_seed)
+
+    def rotations(self) -> np.ndarray:
+        """The items' ground-truth rotations ``(N, 3, 3)``, camera <- canonical (from the
+        cache's small arrays, or by decoding each frame once)."""
+        ix, out = self.index, np.empty((len(self), 3, 3))
+        for i, e in enumerate(self._entries):
+            frame, row = int(ix.frame[e]), int(ix.row[e])
+            if self.cache is not None:
+                out[i] = self.cache.rotation(frame, row)
+            else:
+                if self._last is None or self._last[0] != frame:
+                    self._last = (frame, self._frames.load(self._frames.frames[frame]))
+                out[i] = self._last[1].T_cam_obj[row, :3, :3]
+        return out
+
+    def tilts(self) -> np.ndarray:
+        """``(N,)`` degrees between each item's ``y`` axis and its frame's table normal
+        (:func:`~cass.geometry.rest_pose.tilt_from_table` over the frame's items)."""
+        R, frames = self.rotations(), self.index.frame[self._entries]
+        out = np.empty(len(self))
+        for f in np.unique(frames):
+            here = frames == f
+            out[here] = tilt_from_table(R[here])
+        return out
 
     def window(self, index: int) -> InstanceWindow:
         """The :class:`InstanceWindow` of item ``index`` (cache or frame, as items use)."""

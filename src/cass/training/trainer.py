@@ -121,6 +121,28 @@ def build_instances(
     return dataset
 
 
+def oversample_lying(instances, repeat: int, info: distributed.DistInfo):
+    """A view of ``instances`` in which those lying on their side (``y`` axis more than
+    :data:`~cass.geometry.rest_pose.LYING_TILT_DEG` from the frame's table normal) occur
+    ``repeat`` times per epoch (``repeat == 1``: ``instances`` itself)."""
+    from cass.datasets.oversample import RepeatedItems
+    from cass.geometry.rest_pose import LYING_TILT_DEG
+
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
+        raise InputError(f"config data.lying_repeat={repeat!r}: expected an integer >= 1")
+    if repeat == 1:
+        return instances
+    lying = instances.tilts() > LYING_TILT_DEG
+    view = RepeatedItems(instances, np.where(lying, repeat, 1))
+    if info.is_main:
+        share = repeat * int(lying.sum()) / len(view)
+        print(
+            f"data.lying_repeat={repeat}: {int(lying.sum())} of {len(lying)} training "
+            f"instances lie on their side and make {share:.0%} of the draws"
+        )
+    return view
+
+
 def _build_loader(cfg: TrainConfig, model_config: dict, info: distributed.DistInfo):
     from cass.datasets.mixing import MixedBatchLoader
     from cass.datasets.shape_set import ShapeCloudDataset
@@ -128,6 +150,7 @@ def _build_loader(cfg: TrainConfig, model_config: dict, info: distributed.DistIn
     d = cfg.data
     augment = cfg.augment if d.augment else None
     instances = build_instances(cfg, model_config, d.train_split, augment, info)
+    instances = oversample_lying(instances, d.lying_repeat, info)
     cats = [c.name for c in resolve(d.categories)]
     shapes = ShapeCloudDataset(
         cats, split="train", n_per_category=d.shapes_per_category, m=model_config["n_points"]
