@@ -342,6 +342,7 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert main(args) == 0
     report = json.loads((out / "detections.json").read_text())
     assert len(report["objects"]) == len(record.class_ids)
+    assert report["score"] == "joint"
     for name in ("overlay.png", "scene.ply", "masks.png", "results_predict.pkl"):
         assert (out / name).is_file(), name
     # wrong-size depth: a clear one-line error, exit code 2
@@ -395,6 +396,8 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert main([*again, "--refine", "icp"]) == 2
     err = capsys.readouterr().err
     assert "holds 3 results, but they were made with refine 'none', this run has 'icp'" in err
+    assert main([*again, "--score", "detection"]) == 2
+    assert "score 'joint', this run has 'detection'" in capsys.readouterr().err
     (res / "settings.json").unlink()  # a folder of an older cass: how it was made is unknown
     assert main(again) == 2
     assert "no readable settings.json" in capsys.readouterr().err
@@ -443,3 +446,35 @@ def test_icp_points_are_the_masks_back_projected_depth():
     np.testing.assert_allclose(_observed_points(depth, K, mask, 10**6, 0), full, atol=1e-12)
     some = _observed_points(depth, K, mask, 50, 0)
     assert len(some) == 50 and len({tuple(p) for p in some}) == 50
+
+
+def test_joint_score_is_the_detection_score_times_the_pose_confidence(data, tmp_path):
+    torch.manual_seed(0)
+    cfg = ModelConfig.preset("tiny").to_dict() | {"pose_head": "dense"}
+    net = CassNet(ModelConfig.from_dict(cfg))
+    path = tmp_path / "dense.pt"
+    save_checkpoint(
+        path,
+        {
+            "model": net.state_dict(),
+            "model_config": cfg,
+            "categories": CATEGORIES,
+            "config": {"data": {"crop_size": 32}},
+        },
+    )
+    est = Estimator.from_checkpoint(path, device="cpu")
+    record = NocsDataset(data, "test")[0]
+    dets = [
+        Detection(d.class_id, 0.5 + 0.1 * i, d.mask) for i, d in enumerate(GtSegmenter()(record))
+    ]
+    args = (record.color, record.depth, record.intrinsics)
+    joint = est.predict(*args, detections=dets)
+    alone = est.predict(*args, detections=dets, score="detection")
+    for j, a, det in zip(joint, alone, dets, strict=True):
+        assert 0 < j.pose_confidence < 1 and j.pose_confidence == a.pose_confidence
+        assert j.detection_score == a.detection_score == a.score == pytest.approx(det.score)
+        assert j.score == pytest.approx(det.score * j.pose_confidence)
+        np.testing.assert_array_equal(j.R, a.R)  # the score changes nothing else
+        assert j.to_json()["pose_confidence"] == pytest.approx(j.pose_confidence, abs=1e-6)
+    with pytest.raises(InputError, match="score='best'"):
+        est.predict(*args, detections=dets, score="best")

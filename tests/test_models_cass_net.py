@@ -236,7 +236,7 @@ def test_predict_deterministic_proper_rotation_and_size(B, S, rotation):
     p1, p2 = net.predict(inputs), net.predict(inputs)
     M, N = net.cfg.n_points, net.cfg.latent_dim
     shapes = {"R": (B, 3, 3), "t": (B, 3), "recon": (B, M, 3)}
-    shapes.update({"size": (B, 3), "code": (B, N)})
+    shapes.update({"size": (B, 3), "code": (B, N), "confidence": (B,)})
     for k, shape in shapes.items():
         assert p1[k].shape == shape, k
         assert torch.equal(p1[k], p2[k]), k
@@ -247,6 +247,7 @@ def test_predict_deterministic_proper_rotation_and_size(B, S, rotation):
     )
     torch.testing.assert_close(torch.linalg.det(R), torch.ones(B), atol=1e-5, rtol=0)
     torch.testing.assert_close(p1["size"], p1["recon"].amax(1) - p1["recon"].amin(1))
+    assert torch.equal(p1["confidence"], torch.ones(B))  # the global head has no confidence
     # the translation is an offset from the observed patch's centroid
     shift = torch.tensor([0.1, -0.05, 0.3])
     p3 = net.predict(dict(inputs, points=inputs["points"] + shift))
@@ -320,7 +321,10 @@ def test_dense_head_keeps_the_most_confident_vote_of_every_point():
     for row in range(3):
         torch.testing.assert_close(pose.R[row], votes.R[row, best[row]])
         torch.testing.assert_close(pose.t[row], votes.offset[row, best[row]])
-    torch.testing.assert_close(net.predict(b)["R"], pose.R)
+    pred = net.predict(b)
+    torch.testing.assert_close(pred["R"], pose.R)
+    torch.testing.assert_close(pred["confidence"], votes.confidence[torch.arange(3), best])
+    assert ((pred["confidence"] > 0) & (pred["confidence"] < 1)).all()
     # the translation votes are offsets from their own points
     raw = net.pose_head(*_dense_inputs(net, b))
     torch.testing.assert_close(votes.offset, b["points"] + raw.offset)

@@ -57,6 +57,7 @@ def run(args) -> int:
         segmenter,
         args.out,
         refine=args.refine,
+        score=args.score,
         limit=args.limit,
         overlays=args.overlays,
     )

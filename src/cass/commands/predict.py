@@ -86,6 +86,7 @@ def run(args) -> int:
         intr,
         detections=detections,
         refine=args.refine,
+        score=args.score,
         depth_name=f"--depth {args.depth} (scale {args.depth_scale:g})",
     )
     out = Path(args.out)
@@ -100,6 +101,7 @@ def run(args) -> int:
             "checkpoint": estimator.source,
             "segmenter": args.segmenter,
             "refine": estimator.resolve_refine(args.refine),
+            "score": args.score,
         },
     )
     outputs.write_json(out / "detections.json", report)

@@ -31,7 +31,15 @@ from cass.inference.inputs import (
 )
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
 
-__all__ = ["Estimator", "REFINE_MODES", "REFINE_HELP", "SkippedObjectWarning", "parse_refine"]
+__all__ = [
+    "Estimator",
+    "REFINE_MODES",
+    "REFINE_HELP",
+    "SCORE_MODES",
+    "SCORE_HELP",
+    "SkippedObjectWarning",
+    "parse_refine",
+]
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (
@@ -39,6 +47,13 @@ REFINE_HELP = (
     "'icp-scale' (also scale), for every object or, as 'icp:laptop,bottle', for those "
     "categories only; 'none'; default 'auto': the model's validated choice (icp:laptop "
     "for the bundled model, none for others)"
+)
+
+SCORE_MODES = ("joint", "detection")
+SCORE_HELP = (
+    "what each object's score is: 'joint' (default), the detection score times the pose "
+    "head's confidence, which ranks good poses first; 'detection', the segmenter's score "
+    "alone, as the CASS paper's evaluation ranks"
 )
 
 
@@ -195,6 +210,7 @@ class Estimator:
         refine: str = "auto",
         seed: int = 0,
         depth_name: str = "depth",
+        score: str = "joint",
     ) -> list[ObjectEstimate]:
         """Estimate every detected object of one frame.
 
@@ -211,6 +227,9 @@ class Estimator:
                 (:func:`parse_refine`); ``"auto"`` (default): :attr:`auto_refine`.
             seed: seeds the choice of observed points (results are deterministic).
             depth_name: how warnings name the depth (e.g. its file).
+            score: ``"joint"`` (default): each object's :attr:`ObjectEstimate.score` is its
+                detection score times the pose head's confidence; ``"detection"``: the
+                detection score alone (:data:`SCORE_HELP`).
 
         Returns:
             One :class:`ObjectEstimate` per usable detection, in the detections' order.
@@ -221,6 +240,8 @@ class Estimator:
         H, W = depth.shape
         intr = resolve_intrinsics(intrinsics, W, H)
         _, mode, refined_ids = self._refine_plan(refine)
+        if score not in SCORE_MODES:
+            raise InputError(f"score={score!r}: expected one of {list(SCORE_MODES)}")
         check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:
@@ -234,9 +255,12 @@ class Estimator:
         for j, (det, item) in enumerate(zip(dets, items, strict=True)):
             R = out["R"][j].astype(np.float64)
             t_box, size, recon = center_on_box(R, out["t"][j].astype(np.float64), out["recon"][j])
+            confidence = float(out["confidence"][j])
             obj = ObjectEstimate(
                 class_id=det.class_id,
-                score=float(det.score),
+                score=float(det.score) * (confidence if score == "joint" else 1.0),
+                detection_score=float(det.score),
+                pose_confidence=confidence,
                 R=R,
                 t=t_box,
                 size=size.astype(np.float64),
@@ -283,7 +307,7 @@ class Estimator:
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
         batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
         out = self.net.predict(batch)
-        return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon")}
+        return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "confidence")}
 
 
 def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:

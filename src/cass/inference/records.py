@@ -59,7 +59,8 @@ class ObjectEstimate:
 
     Attributes:
         class_id: NOCS class id.
-        score: the detection's score.
+        score: what ranks the estimate in NOCS result files: by default
+            ``detection_score * pose_confidence`` (see ``Estimator.predict``'s ``score``).
         R: ``(3, 3)`` rotation, camera <- object.
         t: ``(3,)`` translation, metres: the centre of the object's box.
         size: ``(3,)`` metric box extents (the reconstruction's axis-aligned box).
@@ -68,6 +69,8 @@ class ObjectEstimate:
         n_points: observed depth points inside the mask.
         refined: whether ICP refinement changed the pose.
         scale: the scale ICP applied to ``size`` and ``recon`` (1 without refinement).
+        detection_score: the segmenter's score.
+        pose_confidence: the pose head's confidence in (0, 1] (1 for a model without one).
     """
 
     class_id: int
@@ -80,6 +83,8 @@ class ObjectEstimate:
     n_points: int
     refined: bool = False
     scale: float = 1.0
+    detection_score: float = 1.0
+    pose_confidence: float = 1.0
 
     @property
     def category(self) -> str:
@@ -116,6 +121,8 @@ class ObjectEstimate:
             "category": self.category,
             "class_id": int(self.class_id),
             "score": round(float(self.score), 6),
+            "detection_score": round(float(self.detection_score), 6),
+            "pose_confidence": round(float(self.pose_confidence), 6),
             "R": np.round(self.R, 7).tolist(),
             "t": np.round(self.t, 6).tolist(),
             "quaternion_wxyz": np.round(matrix_to_quaternion(self.R), 7).tolist(),

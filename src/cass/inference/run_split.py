@@ -89,6 +89,7 @@ def infer_split(
     out_dir: str | Path,
     *,
     refine: str = "auto",
+    score: str = "joint",
     limit: int | None = None,
     overlays: int = 0,
     progress: bool = True,
@@ -104,10 +105,12 @@ def infer_split(
         refine: ``auto`` (the estimator's ``auto_refine``), ``none``, ``icp`` or
             ``icp-scale``, optionally ``:cat1,cat2``
             (:func:`~cass.inference.estimator.parse_refine`).
+        score: ``joint`` (detection score times pose confidence) or ``detection``: what
+            ``pred_scores`` holds (see :meth:`~cass.inference.estimator.Estimator.predict`).
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
         restart: when ``out_dir`` holds results made with other settings (data, split,
-            segmenter, refinement, checkpoint), delete them and start over; otherwise
+            segmenter, refinement, score, checkpoint), delete them and start over; otherwise
             that is an error. Results made with the same settings are always reused.
 
     Returns:
@@ -116,10 +119,13 @@ def infer_split(
     from tqdm import tqdm
 
     from cass.evaluation.io import save_result
+    from cass.inference.estimator import SCORE_MODES
     from cass.inference.outputs import draw_overlay, nocs_result
     from cass.viz import write_rgb_png
 
     refine = estimator.resolve_refine(refine)  # a bad spec fails before any frame is read
+    if score not in SCORE_MODES:
+        raise InputError(f"score={score!r}: expected one of {list(SCORE_MODES)}")
     dataset = NocsDataset(root, split)
     if len(dataset) == 0:
         raise InputError(f"{root}/{split}: no complete frames")
@@ -131,6 +137,7 @@ def infer_split(
         "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
         "segmenter_source": getattr(segmenter, "source", None),
         "refine": refine,
+        "score": score,
         "checkpoint": estimator.source,
         "checkpoint_sha256": _sha256(estimator.source),
     }
@@ -153,7 +160,12 @@ def infer_split(
         detections = segmenter(record)
         t1 = time.perf_counter()
         objects = estimator.predict(
-            record.color, record.depth, record.intrinsics, detections=detections, refine=refine
+            record.color,
+            record.depth,
+            record.intrinsics,
+            detections=detections,
+            refine=refine,
+            score=score,
         )
         t2 = time.perf_counter()
         seg_ms.append((t1 - t0) * 1e3)
@@ -174,6 +186,7 @@ def infer_split(
         "split": split,
         "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
         "refine": refine,
+        "score": score,
         "checkpoint": estimator.source,
         "frames": n,
         "frames_run": len(seg_ms),

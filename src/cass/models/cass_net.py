@@ -370,18 +370,26 @@ class CassNet(nn.Module):
             from the RGB-D code;
             ``"size"`` ``(B, 3)`` its axis-aligned extent ``max - min`` per axis (the
             release reports ``2 * max|x|``, which equals it only for a cloud centred on
-            its box); ``"code"`` ``(B, N)`` the CASS code (posterior mean).
+            its box); ``"code"`` ``(B, N)`` the CASS code (posterior mean);
+            ``"confidence"`` ``(B,)`` in (0, 1], the dense head's confidence in the vote it
+            chose (trained to fall as that vote's pose loss rises; 1 for the global head,
+            which has none).
         """
         check_batch(batch, KEYS_PREDICT)
         rgbd = self.rgbd_encoder(batch["rgb"], batch["choose"], batch["points"])
         recon = self.decoder(rgbd.mu)
         pose = self._pose(batch, rgbd)
+        if pose.votes is None:
+            confidence = pose.t.new_ones(pose.t.shape[0])
+        else:
+            confidence = pose.votes.confidence.amax(dim=1)  # the chosen vote's
         return {
             "R": pose.R,
             "t": pose.t,
             "recon": recon,
             "size": recon.amax(dim=1) - recon.amin(dim=1),
             "code": rgbd.mu,
+            "confidence": confidence,
         }
 
 
