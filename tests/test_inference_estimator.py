@@ -161,8 +161,12 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
     again = est.predict(record.color, record.depth, record.intrinsics, detections=dets[:1])
     twice = est.predict(record.color, record.depth, record.intrinsics, detections=dets[:1])
     np.testing.assert_array_equal(twice[0].R, again[0].R)  # deterministic
-    # alone or batched with the frame's other objects: the same up to float rounding
-    np.testing.assert_allclose(again[0].R, objects[0].R, atol=1e-5)
+    # alone or batched with the frame's other objects: the same network output up to float
+    # rounding (the table plane, fitted around all the masks, may differ a little)
+    args = (record.color, record.depth, record.intrinsics)
+    alone = est.predict(*args, detections=dets[:1], table="none")
+    batched = est.predict(*args, detections=[d for i, d in enumerate(dets) if i != 1], table="none")
+    np.testing.assert_allclose(alone[0].R, batched[0].R, atol=1e-5)
     refined = est.predict(
         record.color, record.depth, record.intrinsics, detections=dets[:1], refine="icp-scale"
     )
@@ -478,3 +482,29 @@ def test_joint_score_is_the_detection_score_times_the_pose_confidence(data, tmp_
         assert j.to_json()["pose_confidence"] == pytest.approx(j.pose_confidence, abs=1e-6)
     with pytest.raises(InputError, match="score='best'"):
         est.predict(*args, detections=dets, score="best")
+
+
+def test_table_snap_sets_objects_on_the_plane_and_none_leaves_them(data, model):
+    from cass.inference.table import fit_table_plane
+
+    est = Estimator.from_checkpoint(model, device="cpu")
+    record = NocsDataset(data, "test")[0]
+    dets = GtSegmenter()(record)
+    args = (record.color, record.depth, record.intrinsics)
+    raw = est.predict(*args, detections=dets, table="none")
+    snapped = est.predict(*args, detections=dets)
+    plane = fit_table_plane(record.depth, record.intrinsics.K, [d.mask for d in dets], 0)
+    assert plane is not None and any(o.rest for o in snapped)
+    for r, s in zip(raw, snapped, strict=True):
+        assert r.rest is None
+        np.testing.assert_array_equal(r.t, s.t)  # only the rotation turns
+        cos = abs(s.R[:, 1] @ plane.normal)
+        if s.rest == "standing":
+            assert cos == pytest.approx(1, abs=1e-6)
+        elif s.rest == "lying":
+            assert cos == pytest.approx(0, abs=1e-6)
+        else:
+            np.testing.assert_array_equal(r.R, s.R)
+        assert s.to_json()["rest"] == s.rest
+    with pytest.raises(InputError, match="table='floor'"):
+        est.predict(*args, detections=dets, table="floor")

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from cass.inference.estimator import REFINE_HELP, SCORE_HELP, SCORE_MODES
+from cass.inference.estimator import REFINE_HELP, SCORE_HELP, SCORE_MODES, TABLE_HELP
+from cass.inference.table import TABLE_MODES
 
 
 def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
@@ -14,6 +15,7 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
     p.add_argument("--segmenter", default=segmenter_default, metavar="SPEC", help=segmenter_help)
     p.add_argument("--refine", default="auto", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
     p.add_argument("--score", default="joint", choices=SCORE_MODES, help=SCORE_HELP)
+    p.add_argument("--table", default="snap", choices=TABLE_MODES, help=TABLE_HELP)
     p.add_argument("--device", default="auto", help="auto (CUDA if available), cpu, cuda, ...")
     p.add_argument(
         "--threads",

@@ -58,6 +58,7 @@ def run(args) -> int:
         args.out,
         refine=args.refine,
         score=args.score,
+        table=args.table,
         limit=args.limit,
         overlays=args.overlays,
     )

@@ -87,6 +87,7 @@ def run(args) -> int:
         detections=detections,
         refine=args.refine,
         score=args.score,
+        table=args.table,
         depth_name=f"--depth {args.depth} (scale {args.depth_scale:g})",
     )
     out = Path(args.out)
@@ -102,6 +103,7 @@ def run(args) -> int:
             "segmenter": args.segmenter,
             "refine": estimator.resolve_refine(args.refine),
             "score": args.score,
+            "table": args.table,
         },
     )
     outputs.write_json(out / "detections.json", report)

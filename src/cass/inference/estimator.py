@@ -30,6 +30,7 @@ from cass.inference.inputs import (
     resolve_intrinsics,
 )
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
+from cass.inference.table import TABLE_MODES, fit_table_plane, rest_on_table, touches
 
 __all__ = [
     "Estimator",
@@ -37,6 +38,7 @@ __all__ = [
     "REFINE_HELP",
     "SCORE_MODES",
     "SCORE_HELP",
+    "TABLE_HELP",
     "SkippedObjectWarning",
     "parse_refine",
 ]
@@ -54,6 +56,12 @@ SCORE_HELP = (
     "what each object's score is: 'joint' (default), the detection score times the pose "
     "head's confidence, which ranks good poses first; 'detection', the segmenter's score "
     "alone, as the CASS paper's evaluation ranks"
+)
+
+TABLE_HELP = (
+    "'snap' (default): find the table plane in the depth around the objects and turn each "
+    "object that rests on it by the least that makes it stand (or lie) exactly on it, "
+    "keeping the network's yaw; 'none': the network's rotation as it is"
 )
 
 
@@ -211,6 +219,7 @@ class Estimator:
         seed: int = 0,
         depth_name: str = "depth",
         score: str = "joint",
+        table: str = "snap",
     ) -> list[ObjectEstimate]:
         """Estimate every detected object of one frame.
 
@@ -230,6 +239,9 @@ class Estimator:
             score: ``"joint"`` (default): each object's :attr:`ObjectEstimate.score` is its
                 detection score times the pose head's confidence; ``"detection"``: the
                 detection score alone (:data:`SCORE_HELP`).
+            table: ``"snap"`` (default): objects resting on the table plane found around
+                them are set exactly upright or on their side (:mod:`cass.inference.table`;
+                :attr:`ObjectEstimate.rest` says which); ``"none"``: no change.
 
         Returns:
             One :class:`ObjectEstimate` per usable detection, in the detections' order.
@@ -242,6 +254,8 @@ class Estimator:
         _, mode, refined_ids = self._refine_plan(refine)
         if score not in SCORE_MODES:
             raise InputError(f"score={score!r}: expected one of {list(SCORE_MODES)}")
+        if table not in TABLE_MODES:
+            raise InputError(f"table={table!r}: expected one of {list(TABLE_MODES)}")
         check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:
@@ -251,6 +265,9 @@ class Estimator:
         if not items:
             return []
         out = self._run(items)
+        plane = None
+        if table == "snap":
+            plane = fit_table_plane(depth, intr.K, [d.mask for d in dets], seed)
         objects = []
         for j, (det, item) in enumerate(zip(dets, items, strict=True)):
             R = out["R"][j].astype(np.float64)
@@ -268,9 +285,13 @@ class Estimator:
                 mask=det.mask,
                 n_points=int(item["n_valid"]),
             )
-            if mode != "none" and (refined_ids is None or det.class_id in refined_ids):
+            refined = mode != "none" and (refined_ids is None or det.class_id in refined_ids)
+            if refined or plane is not None:
                 observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
+            if refined:
                 obj = _refined(obj, observed, scale=mode == "icp-scale")
+            if plane is not None and touches(plane, observed):
+                obj.R, obj.rest = rest_on_table(obj.R, plane)
             objects.append(obj)
         return objects
 

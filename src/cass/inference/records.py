@@ -71,6 +71,8 @@ class ObjectEstimate:
         scale: the scale ICP applied to ``size`` and ``recon`` (1 without refinement).
         detection_score: the segmenter's score.
         pose_confidence: the pose head's confidence in (0, 1] (1 for a model without one).
+        rest: ``"standing"`` or ``"lying"`` when the rotation was set to rest exactly on the
+            table plane found in the frame (:mod:`cass.inference.table`), else ``None``.
     """
 
     class_id: int
@@ -85,6 +87,7 @@ class ObjectEstimate:
     scale: float = 1.0
     detection_score: float = 1.0
     pose_confidence: float = 1.0
+    rest: str | None = None
 
     @property
     def category(self) -> str:
@@ -123,6 +126,7 @@ class ObjectEstimate:
             "score": round(float(self.score), 6),
             "detection_score": round(float(self.detection_score), 6),
             "pose_confidence": round(float(self.pose_confidence), 6),
+            "rest": self.rest,
             "R": np.round(self.R, 7).tolist(),
             "t": np.round(self.t, 6).tolist(),
             "quaternion_wxyz": np.round(matrix_to_quaternion(self.R), 7).tolist(),

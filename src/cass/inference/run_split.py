@@ -90,6 +90,7 @@ def infer_split(
     *,
     refine: str = "auto",
     score: str = "joint",
+    table: str = "snap",
     limit: int | None = None,
     overlays: int = 0,
     progress: bool = True,
@@ -107,10 +108,12 @@ def infer_split(
             (:func:`~cass.inference.estimator.parse_refine`).
         score: ``joint`` (detection score times pose confidence) or ``detection``: what
             ``pred_scores`` holds (see :meth:`~cass.inference.estimator.Estimator.predict`).
+        table: ``snap`` (objects resting on the table plane stand or lie exactly on it) or
+            ``none`` (see :mod:`cass.inference.table`).
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
         restart: when ``out_dir`` holds results made with other settings (data, split,
-            segmenter, refinement, score, checkpoint), delete them and start over; otherwise
+            segmenter, refinement, score, table, checkpoint), delete them and start over; otherwise
             that is an error. Results made with the same settings are always reused.
 
     Returns:
@@ -121,11 +124,14 @@ def infer_split(
     from cass.evaluation.io import save_result
     from cass.inference.estimator import SCORE_MODES
     from cass.inference.outputs import draw_overlay, nocs_result
+    from cass.inference.table import TABLE_MODES
     from cass.viz import write_rgb_png
 
     refine = estimator.resolve_refine(refine)  # a bad spec fails before any frame is read
     if score not in SCORE_MODES:
         raise InputError(f"score={score!r}: expected one of {list(SCORE_MODES)}")
+    if table not in TABLE_MODES:
+        raise InputError(f"table={table!r}: expected one of {list(TABLE_MODES)}")
     dataset = NocsDataset(root, split)
     if len(dataset) == 0:
         raise InputError(f"{root}/{split}: no complete frames")
@@ -138,6 +144,7 @@ def infer_split(
         "segmenter_source": getattr(segmenter, "source", None),
         "refine": refine,
         "score": score,
+        "table": table,
         "checkpoint": estimator.source,
         "checkpoint_sha256": _sha256(estimator.source),
     }
@@ -166,6 +173,7 @@ def infer_split(
             detections=detections,
             refine=refine,
             score=score,
+            table=table,
         )
         t2 = time.perf_counter()
         seg_ms.append((t1 - t0) * 1e3)
@@ -187,6 +195,7 @@ def infer_split(
         "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
         "refine": refine,
         "score": score,
+        "table": table,
         "checkpoint": estimator.source,
         "frames": n,
         "frames_run": len(seg_ms),

@@ -1,0 +1,169 @@
+"""The supporting table: find its plane in the depth image, stand estimates exactly on it.
+
+Every NOCS category rests on its canonical ``-y`` face (standing) or on its side (``y``
+parallel to the table). The network predicts the tilt of the ``y`` axis with errors of a few
+degrees (about 10 for cameras and mugs), while the table's normal can be measured from the
+depth image to a fraction of a degree. So for an object that touches the table, the rotation
+is turned by the smallest rotation that makes its rest pose exact: ``y`` onto the normal
+when it is within :data:`~cass.geometry.rest_pose.LYING_TILT_DEG` of it, else ``y`` into the
+table plane. The turn about the normal (yaw) stays the network's; the box centre stays put.
+
+The plane is fitted by RANSAC to the depth points in a ring around the detections' masks,
+which on a table top is mostly table. Frames where no plane holds most of those points, and
+objects whose box does not reach the plane (held in a hand, stacked), are left alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from cass.geometry.projection import backproject
+from cass.geometry.rest_pose import LYING_TILT_DEG
+
+__all__ = [
+    "TablePlane",
+    "fit_table_plane",
+    "ransac_plane",
+    "rest_on_table",
+    "touches",
+    "TABLE_MODES",
+]
+
+TABLE_MODES = ("snap", "none")
+RING_FRACTION = 0.15  # ring width around the masks, times the square root of their area
+MIN_INLIER_FRACTION = 0.5  # of the ring's points, for the plane to count as the table
+CONTACT_M = 0.03  # an object whose lowest observed points are this close to the plane touches it
+
+
+@dataclass(frozen=True)
+class TablePlane:
+    """The plane ``normal . x + offset = 0`` (camera frame, metres); ``normal`` is a unit
+    vector facing the camera. ``inliers``: the fraction of ring points within the RANSAC
+    threshold."""
+
+    normal: np.ndarray
+    offset: float
+    inliers: float
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """``(N,)`` signed distances of ``(N, 3)`` points above the plane, metres."""
+        return np.asarray(points, np.float64) @ self.normal + self.offset
+
+
+def ransac_plane(
+    points: np.ndarray, threshold: float = 0.01, iterations: int = 200, seed: int = 0
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """The plane through most of ``points``: RANSAC on point triples, then a least-squares
+    refit to the inliers.
+
+    Args:
+        points: ``(N, 3)``, N >= 3.
+        threshold: inlier distance, metres.
+        iterations: random triples tried.
+        seed: seeds the triples.
+
+    Returns:
+        ``(normal (3,), offset, inliers (N,) bool)`` with ``normal . p + offset = 0`` on the
+        plane and ``normal`` facing the origin (the camera): ``offset > 0``.
+    """
+    P = np.asarray(points, np.float64)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 3:
+        raise ValueError(f"points: expected shape (N >= 3, 3), got {P.shape}")
+    rng = np.random.default_rng(seed)
+    a, b, c = (P[rng.integers(0, len(P), iterations)] for _ in range(3))
+    normals = np.cross(b - a, c - a)
+    length = np.linalg.norm(normals, axis=1)
+    ok = length > 1e-12
+    if not ok.any():
+        raise ValueError("points: all triples are collinear; no plane")
+    normals, a = normals[ok] / length[ok, None], a[ok]
+    counts = (np.abs(P @ normals.T - (a * normals).sum(1)) < threshold).sum(0)
+    k = int(np.argmax(counts))
+    inliers = np.abs((P - a[k]) @ normals[k]) < threshold
+    centre = P[inliers].mean(0)
+    normal = np.linalg.svd(P[inliers] - centre, full_matrices=False)[2][-1]
+    offset = -float(normal @ centre)
+    if offset < 0:
+        normal, offset = -normal, -offset
+    inliers = np.abs(P @ normal + offset) < threshold
+    return normal, offset, inliers
+
+
+def fit_table_plane(
+    depth: np.ndarray, K: np.ndarray, masks: list[np.ndarray], seed: int = 0
+) -> TablePlane | None:
+    """The table under the detections, or ``None`` when no plane holds at least
+    :data:`MIN_INLIER_FRACTION` of the depth points in a ring around their masks.
+
+    Args:
+        depth: ``(H, W)`` metres, 0 = missing.
+        K: ``(3, 3)`` intrinsics.
+        masks: the detections' ``(H, W)`` bool masks.
+        seed: seeds the point subset and RANSAC.
+    """
+    if not masks:
+        return None
+    union = np.logical_or.reduce([np.asarray(m, bool) for m in masks])
+    r = max(3, int(RING_FRACTION * np.sqrt(union.sum() / len(masks))))
+    grown = cv2.dilate(union.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    ring = grown.astype(bool) & ~union & (depth > 0)
+    if ring.sum() < 100:
+        return None
+    points, _ = backproject(depth, K, ring)
+    rng = np.random.default_rng(seed)
+    if len(points) > 4000:
+        points = points[rng.choice(len(points), 4000, replace=False)]
+    normal, offset, inliers = ransac_plane(points, seed=seed)
+    if inliers.mean() < MIN_INLIER_FRACTION:
+        return None
+    return TablePlane(normal, offset, float(inliers.mean()))
+
+
+def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector ``a`` to unit vector ``b`` (3, 3)."""
+    axis, c = np.cross(a, b), float(a @ b)
+    s = np.linalg.norm(axis)
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        # opposite: a half turn about any axis normal to a
+        other = np.eye(3)[np.argmin(np.abs(a))]
+        axis = np.cross(a, other) / np.linalg.norm(np.cross(a, other))
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    k = axis / s
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * Kx + (1 - c) * Kx @ Kx
+
+
+def touches(plane: TablePlane, points: np.ndarray) -> bool:
+    """Whether an object whose observed points are ``points`` ``(N, 3)`` rests on
+    ``plane``: its lowest points (the 2nd percentile of their heights, against depth noise)
+    lie within :data:`CONTACT_M` of it."""
+    if len(points) == 0:
+        return False
+    return abs(float(np.percentile(plane.height(points), 2))) <= CONTACT_M
+
+
+def rest_on_table(R: np.ndarray, plane: TablePlane) -> tuple[np.ndarray, str]:
+    """Turn a rotation by the least that makes its rest pose on ``plane`` exact.
+
+    Args:
+        R: ``(3, 3)`` rotation, camera <- object, of an object that :func:`touches` it.
+        plane: the table.
+
+    Returns:
+        ``(R', how)``: ``how`` is ``"standing"`` (``y`` turned onto the normal, or onto its
+        opposite for an object upside down) when ``y`` is within
+        :data:`~cass.geometry.rest_pose.LYING_TILT_DEG` of the normal's line, else
+        ``"lying"`` (``y`` turned into the plane).
+    """
+    R = np.asarray(R, np.float64)
+    y, n = R[:, 1], plane.normal
+    cos = float(np.clip(y @ n, -1.0, 1.0))
+    if np.degrees(np.arccos(abs(cos))) <= LYING_TILT_DEG:
+        return _turn(y, np.sign(cos or 1.0) * n) @ R, "standing"
+    flat = y - cos * n
+    return _turn(y, flat / np.linalg.norm(flat)) @ R, "lying"

@@ -1,0 +1,161 @@
+"""The table plane: RANSAC against known planes, the smallest turns, rest-pose snapping."""
+
+import numpy as np
+import pytest
+
+from cass.datasets.generate import GenerateConfig, generate
+from cass.datasets.reader import NocsDataset
+from cass.geometry.projection import Intrinsics
+from cass.geometry.rest_pose import tilt_from_table
+from cass.geometry.rotations import random_rotations, rotation_angle
+from cass.inference.table import (
+    TablePlane,
+    _turn,
+    fit_table_plane,
+    ransac_plane,
+    rest_on_table,
+    touches,
+)
+
+SMALL = Intrinsics(577.5 / 2, 577.5 / 2, 159.5, 119.5, 320, 240)
+
+
+def _about_x(deg):
+    a = np.radians(deg)
+    return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+
+def _angle(u, v):
+    return np.degrees(np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1)))
+
+
+def test_ransac_plane_recovers_a_known_plane_among_outliers():
+    rng = np.random.default_rng(0)
+    normal = np.array([0.0, -np.cos(0.6), -np.sin(0.6)])  # faces a camera above the table
+    offset = 0.7
+    u = np.cross(normal, [1.0, 0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    on = (
+        -offset * normal
+        + rng.uniform(-0.5, 0.5, (700, 1)) * u
+        + rng.uniform(-0.5, 0.5, (700, 1)) * v
+    )
+    on += rng.normal(0, 0.002, on.shape) * normal  # 2 mm depth noise
+    off = rng.uniform(-1, 1, (300, 3)) + [0, 0, 1.5]
+    n, d, inliers = ransac_plane(np.concatenate([on, off]))
+    assert _angle(n, normal) < 0.5 and abs(d - offset) < 0.002
+    assert inliers[:700].mean() > 0.99 and inliers[700:].mean() < 0.1
+    flipped, _, _ = ransac_plane(np.concatenate([on, off]), seed=3)
+    assert flipped @ normal > 0  # always the side facing the camera
+    with pytest.raises(ValueError, match="N >= 3"):
+        ransac_plane(np.zeros((2, 3)))
+
+
+def test_smallest_turn_hand_cases():
+    for a, b in [
+        ([1.0, 0, 0], [0, 1.0, 0]),
+        ([0, 0, 1.0], [0, 0.6, 0.8]),
+        ([1.0, 0, 0], [1.0, 0, 0]),
+    ]:
+        a, b = np.array(a), np.array(b)
+        Q = _turn(a, b)
+        np.testing.assert_allclose(Q @ a, b, atol=1e-12)
+        np.testing.assert_allclose(Q @ Q.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(Q) == pytest.approx(1)
+        assert np.degrees(rotation_angle(Q, np.eye(3))) == pytest.approx(
+            _angle(a, b), abs=1e-6
+        )  # the least turn
+    a = np.array([0.0, 1, 0])
+    Q = _turn(a, -a)  # opposite: some half turn
+    np.testing.assert_allclose(Q @ a, -a, atol=1e-12)
+    assert np.linalg.det(Q) == pytest.approx(1)
+
+
+def test_rest_on_table_stands_lays_and_keeps_the_yaw():
+    table = TablePlane(np.array([0.0, -np.cos(0.7), -np.sin(0.7)]), 0.8, 1.0)
+    # a rotation whose y axis is the normal, then yawed and tilted
+    base = _turn(np.array([0.0, 1, 0]), table.normal)
+    for tilt, expect in (
+        (12.0, "standing"),
+        (-40.0, "standing"),
+        (70.0, "lying"),
+        (172.0, "standing"),
+    ):
+        R = (
+            base
+            @ _about_x(tilt)
+            @ np.array([[np.cos(1.1), 0, np.sin(1.1)], [0, 1, 0], [-np.sin(1.1), 0, np.cos(1.1)]])
+        )
+        R2, how = rest_on_table(R, table)
+        assert how == expect, tilt
+        np.testing.assert_allclose(R2 @ R2.T, np.eye(3), atol=1e-9)
+        cos = R2[:, 1] @ table.normal
+        if how == "standing":
+            assert abs(cos) == pytest.approx(1, abs=1e-9)
+        else:
+            assert cos == pytest.approx(0, abs=1e-9)
+        # the least turn: exactly the y axis's distance to its rest pose
+        target = 0.0 if how == "standing" else 90.0
+        line = np.degrees(np.arccos(abs(R[:, 1] @ table.normal)))  # y's tilt, sign ignored
+        moved = abs(line - target)
+        assert np.degrees(rotation_angle(R2, R)) == pytest.approx(moved, abs=1e-6), tilt
+
+
+def test_touches_reads_the_lowest_observed_points():
+    table = TablePlane(np.array([0.0, 0, -1.0]), 1.0, 1.0)  # z = 1 m, facing the camera
+    rng = np.random.default_rng(0)
+    cloud = rng.uniform(-0.05, 0.05, (200, 3))
+    cloud[:, 2] = rng.uniform(0.85, 0.99, 200)  # 1 to 15 cm above it
+    assert touches(table, cloud)
+    assert not touches(table, cloud - [0, 0, 0.1])  # held 10 cm higher
+    assert not touches(table, np.zeros((0, 3)))
+
+
+def _plane_depth(intr, normal, offset):
+    """Depth of the plane ``normal . x + offset = 0`` at every pixel (0 where behind)."""
+    u, v = np.meshgrid(np.arange(intr.width), np.arange(intr.height))
+    rays = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u, float)], -1)
+    z = -offset / (rays @ normal)
+    return np.where(z > 0, z, 0).astype(np.float32)
+
+
+def test_fit_table_plane_finds_the_table_around_the_masks_or_nothing():
+    normal = np.array([0.0, -np.cos(0.8), -np.sin(0.8)])
+    depth = _plane_depth(SMALL, normal, 0.6)
+    mask = np.zeros(depth.shape, bool)
+    mask[100:140, 140:180] = True
+    depth[mask] -= 0.05  # an object standing out of the table
+    plane = fit_table_plane(depth, SMALL.K, [mask])
+    assert plane is not None and _angle(plane.normal, normal) < 0.1
+    assert plane.offset == pytest.approx(0.6, abs=1e-3) and plane.inliers > 0.95
+    noise = np.random.default_rng(0).uniform(0.5, 2.0, depth.shape).astype(np.float32)
+    assert fit_table_plane(noise, SMALL.K, [mask]) is None  # no plane holds half the ring
+    assert fit_table_plane(depth, SMALL.K, []) is None
+
+
+def test_rendered_frames_table_normal_is_the_objects_up_axis(tmp_path):
+    generate(
+        GenerateConfig(out=str(tmp_path), split="test", frames=2, seed=5, intrinsics=SMALL),
+        progress=False,
+    )
+    for record in NocsDataset(tmp_path, "test"):
+        masks = [record.instance_mask(i) for i in range(len(record.instance_ids))]
+        plane = fit_table_plane(record.depth, record.intrinsics.K, masks)
+        assert plane is not None
+        R = record.T_cam_obj[:, :3, :3]
+        standing = tilt_from_table(R) < 45
+        for Ri in R[standing]:  # noisy depth, yet within a degree of the true table normal
+            assert min(_angle(Ri[:, 1], plane.normal), _angle(-Ri[:, 1], plane.normal)) < 1.0
+        # a ground-truth pose is left where it is, up to that degree
+        for Ri in R:
+            R2, _ = rest_on_table(Ri, plane)
+            assert np.degrees(rotation_angle(R2, Ri)) < 1.0
+
+
+def test_random_rotations_end_in_a_rest_pose():
+    table = TablePlane(np.array([0.0, -0.6, -0.8]), 0.9, 1.0)
+    for R in random_rotations(50, np.random.default_rng(1)):
+        R2, how = rest_on_table(R, table)
+        cos = abs(R2[:, 1] @ table.normal)
+        assert cos == pytest.approx(1.0 if how == "standing" else 0.0, abs=1e-9)
