@@ -457,3 +457,23 @@ def test_count_parameters_per_preset():
     assert totals["tiny"] < totals["cpu"] < totals["paper"]
     sep = count_parameters(tiny(no_dm=True))
     assert sep["geo_encoder"] == sum(p.numel() for p in tiny().vae.encoder.parameters())
+
+
+def test_flip_categories_choose_which_categories_turn():
+    from cass.losses import view_canonical_flip
+    from cass.models.cass_net import _Pose
+
+    net = tiny(flip_canonical=True, flip_categories="can")
+    plain = tiny()
+    assert tiny(flip_canonical=True).cfg.flip_category_names == ["bottle", "can", "mug"]
+    b = batch_for(net, B=6, S=32)
+    b["class_id"] = torch.arange(1, 7)
+    X = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+    away = (b["R"][:, :, 1] * b["t"]).sum(1) > 0
+    b["R"] = torch.where(away[:, None, None], b["R"], b["R"] @ X)  # every y axis faces away
+    pose = _Pose(b["R"] @ X, b["t"])
+    only_can = torch.tensor([False, False, False, True, False, False])
+    canonical = dict(b, R=view_canonical_flip(b["R"], b["t"], only_can))
+    torch.testing.assert_close(net._pose_loss(pose, b), plain._pose_loss(pose, canonical))
+    with pytest.raises(InputError, match="flip_categories.*'cup'"):
+        tiny(flip_canonical=True, flip_categories="can,cup")

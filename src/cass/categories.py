@@ -35,7 +35,6 @@ __all__ = [
     "CATEGORIES",
     "NAMES",
     "BG_ID",
-    "FLIP_IDS",
     "by_id",
     "by_name",
     "is_symmetric",
@@ -74,8 +73,6 @@ CATEGORIES: tuple[Category, ...] = (
     Category(5, "laptop", "03642806", None),
     Category(6, "mug", "03797390", "y_if_handle_hidden", flips=True),
 )
-#: class ids of the categories with ``flips``
-FLIP_IDS: tuple[int, ...] = tuple(c.id for c in CATEGORIES if c.flips)
 
 NAMES: tuple[str, ...] = tuple(c.name for c in CATEGORIES)
 _BY_ID = {c.id: c for c in CATEGORIES}

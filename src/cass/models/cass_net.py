@@ -25,7 +25,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
-from cass.categories import FLIP_IDS
+from cass.categories import by_name
 from cass.errors import InputError
 from cass.losses import (
     box_extent_loss,
@@ -323,11 +323,12 @@ class CassNet(nn.Module):
     def _pose_loss(self, pose: _Pose, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
         """L_pose (and its rotation term, if weighted); for dense votes, DenseFusion's
         confidence-weighted mean ``mean(L_s * c_s - w * log c_s)`` over the votes. With
-        ``flip_canonical`` the ``flips`` categories' targets are turned to face the camera."""
+        ``flip_canonical`` the ``flip_categories``' targets are turned to face the camera."""
         cfg = self.cfg
         model_points, R_gt, t_gt, sym = (batch[k] for k in ("model_points", "R", "t", "symmetric"))
         if cfg.flip_canonical:
-            flips = torch.isin(batch["class_id"], torch.tensor(FLIP_IDS, device=R_gt.device))
+            ids = [by_name(n).id for n in cfg.flip_category_names]
+            flips = torch.isin(batch["class_id"], torch.tensor(ids, device=R_gt.device))
             R_gt = view_canonical_flip(R_gt, t_gt, flips)
         if pose.votes is None:
             R, t = pose.R, pose.t

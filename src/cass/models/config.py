@@ -20,6 +20,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from cass.categories import CATEGORIES
 from cass.errors import InputError
 
 __all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS", "GEO_POOLS", "ROTATIONS", "POSE_HEADS"]
@@ -121,6 +122,8 @@ class ModelConfig:
             of the test split and 26 of its 28 lying mugs were off by more than 45
             degrees, predicted upright. Fine-tuning the bundled model with it for 3,500
             iterations did not fix them yet (1, 0 and 1 within 10 degrees).
+        flip_categories: the categories ``flip_canonical`` turns, a comma list of names
+            (default: those with ``flips``, bottle, can and mug).
         code_weight: weight of the L2 code loss that replaces batch mixing with ``no_bm``.
         no_cass: Table 3 "w/o CASS": the pose head sees [F_pho, F_geo] only (2N).
         no_dm: "w/o DM": F_geo from a separate PointNet, not the VAE's shared encoder.
@@ -153,6 +156,7 @@ class ModelConfig:
     pose_weight: float = 1.0
     rot_weight: float = 0.05
     flip_canonical: bool = False
+    flip_categories: str = ",".join(c.name for c in CATEGORIES if c.flips)
     code_weight: float = 1.0
     no_cass: bool = False
     no_dm: bool = False
@@ -187,6 +191,13 @@ class ModelConfig:
                 f"model config key 'rotation': expected one of {list(ROTATIONS)}, got "
                 f"{self.rotation!r}"
             )
+        names = {c.name for c in CATEGORIES}
+        unknown = [n for n in self.flip_category_names if n not in names]
+        if unknown:
+            raise InputError(
+                f"model config key 'flip_categories': unknown categories {unknown}; expected "
+                f"names among {sorted(names)}, comma-separated"
+            )
         for name, allowed in (("pool", POOLS), ("geo_pool", GEO_POOLS), ("pose_head", POSE_HEADS)):
             if getattr(self, name) not in allowed:
                 raise InputError(
@@ -203,6 +214,11 @@ class ModelConfig:
         ):
             if getattr(self, name) < 0:
                 raise InputError(f"model config key {name!r}: expected >= 0")
+
+    @property
+    def flip_category_names(self) -> list[str]:
+        """The names in :attr:`flip_categories`."""
+        return [n.strip() for n in self.flip_categories.split(",") if n.strip()]
 
     @property
     def feature_dims(self) -> int:

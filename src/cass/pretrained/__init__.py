@@ -1,9 +1,10 @@
 """The bundled model and segmenter, shipped inside the package.
 
 ``cass_cpu.pt`` is the ``cpu`` preset with the dense pose head (``pose_head: dense``,
-``no_dm``, ``geo_pool: max``, ``flip_canonical``; its checkpoint carries that config)
-trained on our generated data, and ``segmenter.pt`` the builtin segmenter; README ("The
-bundled model") gives the commands that made them and the metrics they reach.
+``no_dm``, ``geo_pool: max``, ``flip_canonical``, lying instances oversampled; its
+checkpoint carries that config) trained on our generated data, and ``segmenter.pt`` the
+builtin segmenter; README ("The bundled model") gives the commands that made them and the
+metrics they reach.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ __all__ = ["model_path", "segmenter_path", "BUNDLED_REFINE"]
 MODEL = "cass_cpu.pt"
 SEGMENTER = "segmenter.pt"
 # what ``refine="auto"`` means for the bundled model: ICP on laptops only, the one class
-# where it helped on the val split, for this model and the one before it (README)
+# where it helped on the val split, for this model and the ones before it (README)
 BUNDLED_REFINE = "icp:laptop"
 
 
