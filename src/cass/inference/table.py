@@ -10,7 +10,9 @@ table plane. The turn about the normal (yaw) stays the network's; the box centre
 
 The plane is fitted by RANSAC to the depth points in a ring around the detections' masks,
 which on a table top is mostly table. Frames where no plane holds most of those points, and
-objects whose box does not reach the plane (held in a hand, stacked), are left alone.
+objects whose lowest observed points are not on the plane (held in a hand, stacked, or
+their bottom hidden), are left alone. Objects leaning less than 45 degrees are set upright,
+which is wrong for a pile in a bin: pass ``table="none"`` there.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ __all__ = [
 ]
 
 TABLE_MODES = ("snap", "none")
-RING_FRACTION = 0.15  # ring width around the masks, times the square root of their area
+RING_FRACTION = 0.15  # ring width around the masks, times the square root of a mask's mean area
 MIN_INLIER_FRACTION = 0.5  # of the ring's points, for the plane to count as the table
 CONTACT_M = 0.03  # an object whose lowest observed points are this close to the plane touches it
 
