@@ -113,17 +113,20 @@ class ModelConfig:
             preset, a pose head trained on ADD alone stayed at a 137 degree median error
             in one of two trials (6D output), and reached 16 degrees with this term at 0.05
             where ADD alone gave 32 (quaternion output, 3,000 steps at batch 32).
-        flip_canonical: train the categories with ``flips`` in :mod:`cass.categories`
-            (bottle, can, mug) on the end-over-end turn of their pose whose y axis faces
-            the camera (:func:`cass.losses.view_canonical_flip`; our addition; false gives
-            the paper's loss). Upright objects seen from above keep their pose. Without
-            it, a lying can whose two ends the view cannot tell apart gets opposite
-            targets whose mean is no pose at all: all 17 lying bottles and 12 lying cans
-            of the test split and 26 of its 28 lying mugs were off by more than 45
-            degrees, predicted upright. Fine-tuning the bundled model with it for 3,500
-            iterations did not fix them yet (1, 0 and 1 within 10 degrees).
+        flip_canonical: train the ``flip_categories`` on the end-over-end turn of their
+            pose whose y axis faces the camera (:func:`cass.losses.view_canonical_flip`;
+            our addition; false gives the paper's loss). Upright objects seen from above
+            keep their pose. Without it, a lying can whose two ends the view cannot tell
+            apart gets opposite targets whose mean is no pose at all: all 17 lying bottles
+            and 12 lying cans of the test split and 26 of its 28 lying mugs were off by
+            more than 45 degrees, predicted upright. With it and the lying instances drawn
+            4x (``data.lying_repeat``), 24%, 15% and 7% are within 10 degrees, and most of
+            the rest lie on the wrong end (README).
         flip_categories: the categories ``flip_canonical`` turns, a comma list of names
-            (default: those with ``flips``, bottle, can and mug).
+            (default: those with ``flips``, bottle, can and mug). Turning cans only, so
+            that bottles and mugs learn their true ends, did worse after 1,500 iterations
+            from the bundled model: lying training bottles 0% within 10 degrees, against
+            27% (issue #4's notes).
         code_weight: weight of the L2 code loss that replaces batch mixing with ``no_bm``.
         no_cass: Table 3 "w/o CASS": the pose head sees [F_pho, F_geo] only (2N).
         no_dm: "w/o DM": F_geo from a separate PointNet, not the VAE's shared encoder.
