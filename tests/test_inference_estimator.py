@@ -432,6 +432,9 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert main([*demo, "--segmenters", "gt", "--device", "cpu", "--refine", "icp"]) == 0
     summary = json.loads((tmp_path / "demo" / "gt" / "summary.json").read_text())
     assert summary["refine"] == "icp" and summary["frames_reused"] == 0
+    assert main([*demo, "--segmenters", "gt", "--device", "cpu", "--table", "none"]) == 0
+    summary = json.loads((tmp_path / "demo" / "gt" / "summary.json").read_text())
+    assert summary["table"] == "none" and summary["score"] == "joint"
     capsys.readouterr()
     assert main(["demo", "--threads", "0", "--out", str(tmp_path / "demo")]) == 2
     assert "--threads 0" in capsys.readouterr().err

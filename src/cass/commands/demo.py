@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from cass.commands._inference_args import apply_threads
-from cass.inference.estimator import REFINE_HELP
+from cass.inference.estimator import REFINE_HELP, SCORE_HELP, SCORE_MODES, TABLE_HELP
+from cass.inference.table import TABLE_MODES
 
 DESCRIPTION = """\
 Generate a few test frames (instances never seen in training), run the bundled model with
@@ -28,6 +29,8 @@ def add_parser(subparsers) -> None:
         help="comma-separated: builtin, builtin:CKPT, gt (default builtin,gt)",
     )
     p.add_argument("--refine", default="auto", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
+    p.add_argument("--score", default="joint", choices=SCORE_MODES, help=SCORE_HELP)
+    p.add_argument("--table", default="snap", choices=TABLE_MODES, help=TABLE_HELP)
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads")
     p.set_defaults(func=run)
@@ -42,7 +45,15 @@ def run(args) -> int:
         raise InputError(f"--frames {args.frames}: expected at least 1")
     specs = tuple(s for s in args.segmenters.split(",") if s)
     runs = run_demo(
-        args.out, args.frames, args.seed, args.checkpoint, specs, args.refine, args.device
+        args.out,
+        args.frames,
+        args.seed,
+        args.checkpoint,
+        specs,
+        args.refine,
+        args.device,
+        score=args.score,
+        table=args.table,
     )
     for name, run_ in runs.items():
         print(f"\n## segmenter: {name}\n")

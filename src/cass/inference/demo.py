@@ -58,8 +58,11 @@ def run_demo(
     refine: str = "auto",
     device: str = "auto",
     progress: bool = True,
+    score: str = "joint",
+    table: str = "snap",
 ) -> dict:
-    """Generate ``frames`` test frames and run the model on them with each segmenter.
+    """Generate ``frames`` test frames and run the model on them with each segmenter
+    (``refine``, ``score`` and ``table`` as for :func:`~cass.inference.run_split.infer_split`).
 
     Returns:
         ``{segmenter: {"report": EvaluationReport, "objects": [(frame, rows)],
@@ -90,6 +93,8 @@ def run_demo(
             make_segmenter(spec, str(estimator.device)),
             folder,
             refine=refine,
+            score=score,
+            table=table,
             overlays=frames,
             progress=progress,
             restart=True,  # the demo's own folder: results of other settings are replaced
