@@ -1,10 +1,10 @@
 """The bundled model and segmenter, shipped inside the package.
 
 ``cass_cpu.pt`` is the ``cpu`` preset with the dense pose head (``pose_head: dense``,
-``no_dm``, ``geo_pool: max``, ``flip_canonical``, lying instances oversampled; its
-checkpoint carries that config) trained on our generated data, and ``segmenter.pt`` the
-builtin segmenter; README ("The bundled model") gives the commands that made them and the
-metrics they reach.
+``no_dm``, ``geo_pool: max``, ``flip_canonical``, lying instances oversampled, mask and
+crop augmentation; its checkpoint carries that config) trained on our generated data, and
+``segmenter.pt`` the builtin segmenter; README ("The bundled model") gives the commands
+that made them and the metrics they reach.
 """
 
 from __future__ import annotations
