@@ -24,6 +24,7 @@ import numpy as np
 
 from cass.geometry.projection import backproject
 from cass.geometry.rest_pose import LYING_TILT_DEG
+from cass.geometry.rotations import axis_angle_to_matrix
 
 __all__ = [
     "TablePlane",
@@ -127,17 +128,14 @@ def fit_table_plane(
 def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit vector ``a`` to unit vector ``b`` (3, 3)."""
     axis, c = np.cross(a, b), float(a @ b)
-    s = np.linalg.norm(axis)
+    s = float(np.linalg.norm(axis))
     if s < 1e-12:
         if c > 0:
             return np.eye(3)
         # opposite: a half turn about any axis normal to a
-        other = np.eye(3)[np.argmin(np.abs(a))]
-        axis = np.cross(a, other) / np.linalg.norm(np.cross(a, other))
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    k = axis / s
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * Kx + (1 - c) * Kx @ Kx
+        axis = np.cross(a, np.eye(3)[np.argmin(np.abs(a))])
+        return axis_angle_to_matrix(axis / np.linalg.norm(axis) * np.pi)
+    return axis_angle_to_matrix(axis / s * np.arctan2(s, c))
 
 
 def touches(plane: TablePlane, points: np.ndarray) -> bool:

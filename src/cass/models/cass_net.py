@@ -102,6 +102,9 @@ class CassNet(nn.Module):
             logvar_init=cfg.logvar_init,
         )
         self.pho_feature = PhotometricFeature(n, cfg.pose_pho_channels, cfg.cnn_dims)
+        # class ids whose targets flip_canonical turns (not saved: the config says them)
+        flip_ids = [by_name(name).id for name in cfg.flip_category_names]
+        self.register_buffer("flip_ids", torch.tensor(flip_ids, dtype=torch.long), persistent=False)
         self.geo_encoder = PointNetEncoder(cfg.pointnet_dims, n, cfg.pool) if cfg.no_dm else None
         if cfg.pose_head == "dense":
             self.pose_head = DensePoseHead(
@@ -327,8 +330,7 @@ class CassNet(nn.Module):
         cfg = self.cfg
         model_points, R_gt, t_gt, sym = (batch[k] for k in ("model_points", "R", "t", "symmetric"))
         if cfg.flip_canonical:
-            ids = [by_name(n).id for n in cfg.flip_category_names]
-            flips = torch.isin(batch["class_id"], torch.tensor(ids, device=R_gt.device))
+            flips = torch.isin(batch["class_id"], self.flip_ids)
             R_gt = view_canonical_flip(R_gt, t_gt, flips)
         if pose.votes is None:
             R, t = pose.R, pose.t
