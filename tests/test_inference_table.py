@@ -145,6 +145,7 @@ def test_rendered_frames_table_normal_is_the_objects_up_axis(tmp_path):
         assert plane is not None
         R = record.T_cam_obj[:, :3, :3]
         standing = tilt_from_table(R) < 45
+        assert standing.any()  # or the next loop checks nothing
         for Ri in R[standing]:  # noisy depth, yet within a degree of the true table normal
             assert min(_angle(Ri[:, 1], plane.normal), _angle(-Ri[:, 1], plane.normal)) < 1.0
         # a ground-truth pose is left where it is, up to that degree

@@ -13,9 +13,7 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
         help="model.pt of `cass train` (default: the bundled cpu-preset model)",
     )
     p.add_argument("--segmenter", default=segmenter_default, metavar="SPEC", help=segmenter_help)
-    p.add_argument("--refine", default="auto", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
-    p.add_argument("--score", default="joint", choices=SCORE_MODES, help=SCORE_HELP)
-    p.add_argument("--table", default="snap", choices=TABLE_MODES, help=TABLE_HELP)
+    add_pipeline_arguments(p)
     p.add_argument("--device", default="auto", help="auto (CUDA if available), cpu, cuda, ...")
     p.add_argument(
         "--threads",
@@ -25,6 +23,13 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
         help="torch CPU threads (default 1: faster than 2 for these small networks on the "
         "2-core machine of the README's benchmark)",
     )
+
+
+def add_pipeline_arguments(p) -> None:
+    """``--refine``, ``--score`` and ``--table``: what the estimator does after the network."""
+    p.add_argument("--refine", default="auto", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
+    p.add_argument("--score", default="joint", choices=SCORE_MODES, help=SCORE_HELP)
+    p.add_argument("--table", default="snap", choices=TABLE_MODES, help=TABLE_HELP)
 
 
 def apply_threads(threads: int) -> None:

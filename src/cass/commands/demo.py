@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from cass.commands._inference_args import apply_threads
-from cass.inference.estimator import REFINE_HELP, SCORE_HELP, SCORE_MODES, TABLE_HELP
-from cass.inference.table import TABLE_MODES
+from cass.commands._inference_args import add_pipeline_arguments, apply_threads
 
 DESCRIPTION = """\
 Generate a few test frames (instances never seen in training), run the bundled model with
@@ -28,9 +26,7 @@ def add_parser(subparsers) -> None:
         metavar="LIST",
         help="comma-separated: builtin, builtin:CKPT, gt (default builtin,gt)",
     )
-    p.add_argument("--refine", default="auto", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
-    p.add_argument("--score", default="joint", choices=SCORE_MODES, help=SCORE_HELP)
-    p.add_argument("--table", default="snap", choices=TABLE_MODES, help=TABLE_HELP)
+    add_pipeline_arguments(p)
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads")
     p.set_defaults(func=run)

@@ -39,6 +39,7 @@ __all__ = [
     "SCORE_MODES",
     "SCORE_HELP",
     "TABLE_HELP",
+    "check_modes",
     "SkippedObjectWarning",
     "parse_refine",
 ]
@@ -63,6 +64,13 @@ TABLE_HELP = (
     "object that rests on it by the least that makes it stand (or lie) exactly on it, "
     "keeping the network's yaw; 'none': the network's rotation as it is"
 )
+
+
+def check_modes(score: str, table: str) -> None:
+    """Raise :class:`InputError` naming a ``score`` or ``table`` mode that does not exist."""
+    for name, value, allowed in (("score", score, SCORE_MODES), ("table", table, TABLE_MODES)):
+        if value not in allowed:
+            raise InputError(f"{name}={value!r}: expected one of {list(allowed)}")
 
 
 def parse_refine(spec: str, categories: Sequence[str]) -> tuple[str, frozenset[int] | None]:
@@ -252,10 +260,7 @@ class Estimator:
         H, W = depth.shape
         intr = resolve_intrinsics(intrinsics, W, H)
         _, mode, refined_ids = self._refine_plan(refine)
-        if score not in SCORE_MODES:
-            raise InputError(f"score={score!r}: expected one of {list(SCORE_MODES)}")
-        if table not in TABLE_MODES:
-            raise InputError(f"table={table!r}: expected one of {list(TABLE_MODES)}")
+        check_modes(score, table)
         check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:

@@ -122,16 +122,12 @@ def infer_split(
     from tqdm import tqdm
 
     from cass.evaluation.io import save_result
-    from cass.inference.estimator import SCORE_MODES
+    from cass.inference.estimator import check_modes
     from cass.inference.outputs import draw_overlay, nocs_result
-    from cass.inference.table import TABLE_MODES
     from cass.viz import write_rgb_png
 
     refine = estimator.resolve_refine(refine)  # a bad spec fails before any frame is read
-    if score not in SCORE_MODES:
-        raise InputError(f"score={score!r}: expected one of {list(SCORE_MODES)}")
-    if table not in TABLE_MODES:
-        raise InputError(f"table={table!r}: expected one of {list(TABLE_MODES)}")
+    check_modes(score, table)
     dataset = NocsDataset(root, split)
     if len(dataset) == 0:
         raise InputError(f"{root}/{split}: no complete frames")
