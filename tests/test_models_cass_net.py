@@ -23,8 +23,9 @@ VARIANTS = [
     {"geo_pool": "mean+max", "no_cass": True},
     {"pose_head": "dense"},
     {"pose_head": "dense", "no_dm": True, "geo_pool": "max"},
+    {"pose_head": "dense", "no_dm": True, "dense_pixels": True},
 ]
-VARIANT_IDS = [*IDS, "geo_max", "geo_mean+max_no_cass", "dense", "dense_no_dm_max"]
+VARIANT_IDS = [*IDS, "geo_max", "geo_mean+max_no_cass", "dense", "dense_no_dm_max", "dense_pixels"]
 
 
 @pytest.fixture(autouse=True)
@@ -308,8 +309,9 @@ def test_cuda_forward_backward_and_predict():
     assert net.predict(b)["R"].device.type == "cuda"
 
 
-def test_dense_head_keeps_the_most_confident_vote_of_every_point():
-    net = tiny(pose_head="dense", dense_points=5)
+@pytest.mark.parametrize("pixels", [False, True], ids=["geometry", "with_pixels"])
+def test_dense_head_keeps_the_most_confident_vote_of_every_point(pixels):
+    net = tiny(pose_head="dense", dense_points=5, dense_pixels=pixels)
     b = batch_for(net, B=3, S=32)
     net(b, 3)
     net.eval()
@@ -334,6 +336,7 @@ def test_dense_head_keeps_the_most_confident_vote_of_every_point():
 
 
 def _dense_inputs(net, b):
+    from cass.models.photometric import gather_pixels
     from cass.models.pointnet import pool_points
 
     centred = b["points"] - b["points"].mean(1, keepdim=True)
@@ -343,7 +346,9 @@ def _dense_inputs(net, b):
         net.pho_feature(b["rgb"], b["choose"]),
         pool_points(per_point, net.cfg.geo_pool),
     ]
-    return torch.cat(feats, 1), per_point, b["class_id"]
+    # dense_pixels: the pose CNN's own features at each point's pixel
+    pixels = gather_pixels(net.pho_feature.cnn(b["rgb"]), b["choose"])
+    return torch.cat(feats, 1), per_point, b["class_id"], pixels if net.cfg.dense_pixels else None
 
 
 def test_dense_loss_is_the_confidence_weighted_vote_loss():

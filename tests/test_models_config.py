@@ -72,3 +72,9 @@ def test_unknown_key_is_named():
 def test_bad_values_name_the_key(key, value, expected):
     with pytest.raises(InputError, match=f"'{key}'.*{expected}"):
         ModelConfig.from_dict({key: value})
+
+
+def test_dense_pixels_needs_the_dense_head():
+    with pytest.raises(InputError, match=r"'dense_pixels'.*pose_head 'dense', got 'global'"):
+        ModelConfig.from_dict({"dense_pixels": True})
+    assert ModelConfig.from_dict({"dense_pixels": True, "pose_head": "dense"}).dense_pixels

@@ -262,6 +262,23 @@ def test_dense_pose_head_votes_per_point_for_the_rows_class(rotation, width):
             torch.testing.assert_close(out.confidence[b, s], conf)
 
 
+def test_dense_pose_head_appends_pixel_features_last():
+    B, S, C, D, K = 2, 4, 5, 3, CFG.num_classes
+    head = DensePoseHead(3 * N, C, CFG.pose_hidden, K, "6d", pixel_dim=D)
+    feats, per_point, pixels = torch.randn(B, 3 * N), torch.randn(B, C, S), torch.randn(B, D, S)
+    cls = torch.tensor([1, 6])
+    out = head(feats, per_point, cls, pixels)
+    x = torch.cat([per_point[1, :, 2], feats[1], pixels[1, :, 2]])[None, :, None]
+    torch.testing.assert_close(out.offset[1, 2], head.translation(x).view(K, 3)[5])
+    with pytest.raises(InputError, match=r"pixel features of shape \(2, 3, 4\).*got None"):
+        head(feats, per_point, cls)
+    with pytest.raises(InputError, match=r"pixel features of shape \(2, 3, 4\)"):
+        head(feats, per_point, cls, torch.randn(B, D + 1, S))
+    plain = DensePoseHead(3 * N, C, CFG.pose_hidden, K)
+    with pytest.raises(InputError, match=r"pixel_dim 0"):
+        plain(feats, per_point, cls, pixels)
+
+
 def test_dense_pose_head_rejects_bad_widths():
     head = DensePoseHead(2 * N, 4, CFG.pose_hidden, 6)
     with pytest.raises(InputError, match=r"point features of shape \(2, 4, S\)"):

@@ -205,6 +205,29 @@ def test_init_skip_leaves_the_named_modules_at_their_initialisation(tmp_path):
         init_from_checkpoint(fresh, path, cats, skip=["pose"])
 
 
+def test_init_widens_a_head_given_new_inputs_without_changing_its_output(tmp_path):
+    from cass.models import CassNet, example_batch
+
+    torch.manual_seed(0)
+    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    old = CassNet(ModelConfig.tiny(pose_head="dense"))
+    path = tmp_path / "geometry_votes.pt"
+    save_checkpoint(path, {"model": old.state_dict(), "categories": cats})
+    new = CassNet(ModelConfig.tiny(pose_head="dense", dense_pixels=True))
+    warm = init_from_checkpoint(new, path, cats)
+    firsts = [f"pose_head.{b}.0.weight" for b in ("confidence", "rotation", "translation")]
+    assert sorted(warm["widened"]) == firsts and warm["skipped"] == []
+    width = old.state_dict()[firsts[0]].shape[1]
+    for k in firsts:  # the old columns first, the new (pixel) ones at zero
+        torch.testing.assert_close(new.state_dict()[k][:, :width], old.state_dict()[k])
+        assert not new.state_dict()[k][:, width:].any() and new.state_dict()[k].shape[1] > width
+    b = example_batch(old.cfg, 3, 0, 32, seed=1)
+    old.eval(), new.eval()
+    before, after = old.predict(b), new.predict(b)
+    for key in ("R", "t", "confidence", "size"):
+        torch.testing.assert_close(after[key], before[key], msg=key)
+
+
 def test_init_starts_a_later_stage_from_another_runs_weights(data, tmp_path):
     first = tmp_path / "stage1_only"
     train(tiny(data, "schedule.stage2=0", "schedule.stage3=0"), first, progress=False)

@@ -8,8 +8,9 @@ Data flow (paper sections 3.1-3.3)::
     rgb, choose --PhotometricFeature--> F_pho                     (separate CNN)
     points - centroid --PointNet(shared, or separate: no_dm), geo_pool--> F_geo
     [F_vf, F_pho, F_geo] --PoseHead--> R, offset;  t = centroid + offset
-    or (pose_head: dense) [F_geo per point, F_vf, F_pho, F_geo] --DensePoseHead--> a vote
-        (R, offset, confidence) per point;  t = point + offset; the most confident wins
+    or (pose_head: dense) [F_geo per point, F_vf, F_pho, F_geo (, colour per point with
+        dense_pixels)] --DensePoseHead--> a vote (R, offset, confidence) per point;
+        t = point + offset; the most confident wins
 
 Training runs in three stages (paper 3.4): 1 trains the VAE, decoder and RGB-D encoder on
 L_CASS; 2 freezes them and trains F_pho's CNN and the pose head on L_pose; 3 fine-tunes
@@ -107,8 +108,9 @@ class CassNet(nn.Module):
         self.register_buffer("flip_ids", torch.tensor(flip_ids, dtype=torch.long), persistent=False)
         self.geo_encoder = PointNetEncoder(cfg.pointnet_dims, n, cfg.pool) if cfg.no_dm else None
         if cfg.pose_head == "dense":
+            pixel_dim = cfg.pose_pho_channels if cfg.dense_pixels else 0
             self.pose_head = DensePoseHead(
-                cfg.feature_dims, n, cfg.pose_hidden, cfg.num_classes, cfg.rotation
+                cfg.feature_dims, n, cfg.pose_hidden, cfg.num_classes, cfg.rotation, pixel_dim
             )
         else:
             self.pose_head = PoseHead(
@@ -307,7 +309,8 @@ class CassNet(nn.Module):
         points = batch["points"]
         centroid = points.mean(dim=1)
         feats = [] if self.cfg.no_cass else [rgbd.mu]
-        feats.append(self.pho_feature(batch["rgb"], batch["choose"]))
+        f_pho, pixels = self.pho_feature.with_pixels(batch["rgb"], batch["choose"])
+        feats.append(f_pho)
         per_point = self.geometry_encoder.point_features(points - centroid.unsqueeze(1))
         feats.append(pool_points(per_point, self.cfg.geo_pool))
         features = torch.cat(feats, dim=1)
@@ -316,8 +319,10 @@ class CassNet(nn.Module):
             return _Pose(head.R, centroid + head.offset)
         if self.pose_head.training and self.cfg.dense_points < points.shape[1]:
             pick = torch.randperm(points.shape[1], device=points.device)[: self.cfg.dense_points]
-            points, per_point = points[:, pick], per_point[:, :, pick]
-        votes = self.pose_head(features, per_point, batch["class_id"])
+            points, per_point, pixels = points[:, pick], per_point[:, :, pick], pixels[:, :, pick]
+        votes = self.pose_head(
+            features, per_point, batch["class_id"], pixels if self.cfg.dense_pixels else None
+        )
         votes = votes._replace(offset=points + votes.offset)  # translation of each vote
         best = votes.confidence.argmax(dim=1)
         rows = torch.arange(points.shape[0], device=points.device)

@@ -85,6 +85,13 @@ class ModelConfig:
             separate max-pooled PointNet for F_geo (3,000 steps at batch 32, a scratch
             harness in issue #4's notes), it cut the median test rotation error from 12.3
             to 8.1 degrees (mug 48 to 33, laptop 18 to 11, camera 29 to 27).
+        dense_pixels: with ``pose_head: dense``, each point's vote also sees the pose
+            CNN's per-pixel colour feature at that point's pixel (``pose_pho_channels``
+            wide; DenseFusion's pixel-wise fusion; our addition, false by default). The
+            averaged F_pho tells a vote nothing about the colour at its own point (a
+            camera's lens, a mug's rim); the pixel under the point does. A checkpoint without it
+            warm-starts one with it unchanged: :func:`cass.training.checkpoint.
+            init_from_checkpoint` starts the new input columns at zero.
         dense_points: votes trained per instance (a random subset of the observed points,
             to bound the cost); inference uses every observed point.
         confidence_weight: ``w`` of the dense head's ``- w * log c`` term (DenseFusion
@@ -150,6 +157,7 @@ class ModelConfig:
     pose_hidden: tuple[int, ...] = (640, 256, 128)
     rotation: str = "quaternion"
     pose_head: str = "global"
+    dense_pixels: bool = False
     dense_points: int = 64
     confidence_weight: float = 0.015
     num_classes: int = 6
@@ -207,6 +215,11 @@ class ModelConfig:
                     f"model config key {name!r}: expected one of {list(allowed)}, got "
                     f"{getattr(self, name)!r}"
                 )
+        if self.dense_pixels and self.pose_head != "dense":
+            raise InputError(
+                "model config key 'dense_pixels': per-pixel features feed the dense head's "
+                f"votes; it needs pose_head 'dense', got {self.pose_head!r}"
+            )
         for name in (
             "kl_weight",
             "box_weight",

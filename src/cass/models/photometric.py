@@ -149,5 +149,17 @@ class PhotometricFeature(nn.Module):
         Returns:
             ``(B, N)`` F_pho.
         """
-        pooled = gather_pixels(self.cnn(rgb), choose).mean(dim=2)
-        return self.proj(pooled)
+        return self.with_pixels(rgb, choose)[0]
+
+    def with_pixels(self, rgb: Tensor, choose: Tensor) -> tuple[Tensor, Tensor]:
+        """F_pho and the per-pixel features it averages (for the dense head's votes).
+
+        Args:
+            rgb: ``(B, 3, H, W)`` normalised colour crops.
+            choose: ``(B, P)`` long flat pixel indices of the object's points.
+
+        Returns:
+            ``(B, N)`` F_pho and ``(B, C, P)`` the CNN's features at the chosen pixels.
+        """
+        pixels = gather_pixels(self.cnn(rgb), choose)
+        return self.proj(pixels.mean(dim=2)), pixels

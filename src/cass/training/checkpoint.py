@@ -147,8 +147,11 @@ def init_from_checkpoint(
     """Warm start: copy every tensor of a checkpoint's model whose name and shape match.
 
     For fine-tuning a trained model with another loss or schedule, or starting a later
-    stage from an earlier run's weights. Tensors the checkpoint lacks or holds with
-    another shape (e.g. a pose head with another rotation output) keep their
+    stage from an earlier run's weights. A layer weight that this model holds with more
+    input channels (dim 1; e.g. a dense head given per-pixel features, which go last) is
+    *widened*: the checkpoint's columns come first and the new ones start at zero, so the
+    layer computes what it did until training moves them. Tensors the checkpoint lacks or
+    holds with another shape (e.g. a pose head with another rotation output) keep their
     initialisation, and so do those of the modules in ``skip`` (e.g. a pose head trained
     on other features, which is a poor start for new ones).
 
@@ -160,7 +163,8 @@ def init_from_checkpoint(
             copied; each must name a module of ``net``.
 
     Returns:
-        ``{"loaded": [names], "skipped": [names]}``.
+        ``{"loaded": [names], "widened": [names], "skipped": [names]}``; ``loaded``
+        includes the widened.
 
     Raises:
         InputError: on an unreadable file, another category list or an unknown ``skip``.
@@ -183,13 +187,28 @@ def init_from_checkpoint(
         raise InputError(f"--init {path}: the checkpoint holds no 'model' weights")
     state = net.state_dict()
     prefixes = tuple(f"{m}." for m in skip)
-    loaded = [
-        k
-        for k, v in state.items()
-        if k in theirs and theirs[k].shape == v.shape and not k.startswith(prefixes)
-    ]
-    if not loaded:
+    copies: dict[str, torch.Tensor] = {}
+    widened = []
+    for k, v in state.items():
+        if k not in theirs or k.startswith(prefixes):
+            continue
+        if theirs[k].shape == v.shape:
+            copies[k] = theirs[k]
+        elif _narrower_inputs(theirs[k], v):
+            wide = torch.zeros_like(v)
+            wide[:, : theirs[k].shape[1]] = theirs[k]
+            copies[k] = wide
+            widened.append(k)
+    if not copies:
         raise InputError(f"--init {path}: no tensor matches this model in name and shape")
-    state.update({k: theirs[k] for k in loaded})
+    state.update(copies)
     net.load_state_dict(state)
-    return {"loaded": loaded, "skipped": sorted(set(state) - set(loaded))}
+    loaded = list(copies)
+    return {"loaded": loaded, "widened": widened, "skipped": sorted(set(state) - set(loaded))}
+
+
+def _narrower_inputs(theirs: torch.Tensor, ours: torch.Tensor) -> bool:
+    """Whether a layer weight differs from ours only by fewer input channels (dim 1)."""
+    if theirs.ndim < 2 or theirs.ndim != ours.ndim or theirs.shape[1] >= ours.shape[1]:
+        return False
+    return theirs.shape[0] == ours.shape[0] and theirs.shape[2:] == ours.shape[2:]

@@ -324,6 +324,11 @@ def train(
                 f"--init {init}: {len(warm['skipped'])} tensors keep their initialisation: "
                 f"{describe_modules(warm['skipped'])}"
             )
+        if info.is_main and warm["widened"]:
+            print(
+                f"--init {init}: {len(warm['widened'])} tensors widened, their new input "
+                f"channels at zero: {describe_modules(warm['widened'])}"
+            )
         run.init, run.init_skip = str(init), list(init_skip)
     net.to(device)
     loader = _build_loader(cfg, model_config, info)
