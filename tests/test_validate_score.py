@@ -51,3 +51,19 @@ def test_score_gives_the_report_and_per_class_median_rotation_errors():
     assert 0.0 < m["laptop"]["5deg2cm"] < 100.0  # one of the two within 5 degrees
     assert m["laptop"]["10deg2cm"] == pytest.approx(100.0)
     assert m["laptop"]["IoU25"] == pytest.approx(100.0)
+
+
+def test_objects_are_ranked_by_the_pose_confidence():
+    laptop = (0.3, 0.02, 0.25)
+    items = [_item("f0", 5, (0.0, 0.0, 0.8), laptop), _item("f1", 5, (0.1, 0.0, 0.9), laptop)]
+
+    def ap_5deg(confidences):
+        preds = []
+        for it, deg, c in zip(items, (4.0, 8.0), confidences, strict=True):
+            R = Rotation.from_euler("y", deg, degrees=True).as_matrix()
+            preds.append({"R": R, "t": it["t"], "recon": it["model_points"], "confidence": c})
+        return score(items, preds)[0].metrics["laptop"]["5deg2cm"]
+
+    # the 4-degree laptop first: precision 1 at recall 1/2; last: precision 1/2
+    assert ap_5deg((0.9, 0.1)) == pytest.approx(50.0)
+    assert ap_5deg((0.1, 0.9)) == pytest.approx(25.0)

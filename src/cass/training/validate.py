@@ -1,7 +1,9 @@
 """Validation during training: the NOCS metrics and the reconstruction CD on the val split.
 
 Masks are the ground-truth ones (every annotated instance is a detection with score 1),
-so the numbers measure pose, size and shape, not detection.
+so the numbers measure pose, size and shape, not detection. Each object is ranked by the
+network's pose confidence (1 for the global head), the score ``cass infer --score joint``
+gives with ground-truth masks: with all scores tied, NOCS AP would rank in input order.
 """
 
 from __future__ import annotations
@@ -31,8 +33,9 @@ def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
     Args:
         items: instance items (``frame``, ``class_id``, ``R``, ``t``, ``size``,
             ``symmetric``, ``model_points`` as numpy or tensors).
-        preds: matching predictions (``R`` (3,3), ``t`` (3,), ``recon`` (M,3)); the box is
-            the reconstruction's extent, centred as the Estimator does
+        preds: matching predictions (``R`` (3,3), ``t`` (3,), ``recon`` (M,3), optional
+            ``confidence``, the score, default 1); the box is the reconstruction's
+            extent, centred as the Estimator does
             (:func:`cass.geometry.boxes.center_on_box`).
 
     Returns:
@@ -54,7 +57,7 @@ def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
         t_box, size, recon = center_on_box(R, np.asarray(pred["t"], float), pred["recon"])
         f["pred_RTs"].append(_pose_matrix(R, t_box))
         f["pred_scales"].append(np.asarray(size, float))
-        f["pred_scores"].append(1.0)
+        f["pred_scores"].append(float(pred.get("confidence", 1.0)))
         f["pred_clouds"].append(np.asarray(recon, float))
     out = []
     for name, f in frames.items():
@@ -68,7 +71,8 @@ def predict_instances(net, dataset, indices, device, batch_size: int = 16):
     """Run ``net.predict`` (eval mode, no gradients) on dataset items ``indices``.
 
     Returns:
-        ``(items, preds)``: the items as numpy dicts and per-item ``R, t, size, recon``.
+        ``(items, preds)``: the items as numpy dicts and per-item ``R, t, size, recon,
+        confidence``.
     """
     from cass.training.trainer import to_device
 
@@ -86,7 +90,7 @@ def predict_instances(net, dataset, indices, device, batch_size: int = 16):
             for j, c in enumerate(chunk):
                 items.append({k: (v.numpy() if torch.is_tensor(v) else v) for k, v in c.items()})
                 preds.append(
-                    {k: out[k][j].float().cpu().numpy() for k in ("R", "t", "size", "recon")}
+                    {k: out[k][j].float().cpu().numpy() for k in ("R", "t", "size", "recon", "confidence")}
                 )
     return items, preds
 
