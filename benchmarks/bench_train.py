@@ -59,6 +59,9 @@ def main() -> None:
     infer_rows = []
     for spec in args.presets.split(","):
         name, *pairs = spec.split(":")
+        bad = [p for p in pairs if "=" not in p]
+        if bad:
+            ap.error(f"--presets {spec!r}: override {bad[0]!r} is not KEY=VALUE")
         overrides = dict(p.split("=", 1) for p in pairs)
         cfg = ModelConfig.preset(name, **{k: yaml.safe_load(v) for k, v in overrides.items()})
         label = spec.replace(":", " ")
