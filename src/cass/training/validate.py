@@ -89,9 +89,8 @@ def predict_instances(net, dataset, indices, device, batch_size: int = 16):
             out = net.predict(to_device(batch, device))
             for j, c in enumerate(chunk):
                 items.append({k: (v.numpy() if torch.is_tensor(v) else v) for k, v in c.items()})
-                preds.append(
-                    {k: out[k][j].float().cpu().numpy() for k in ("R", "t", "size", "recon", "confidence")}
-                )
+                keys = ("R", "t", "size", "recon", "confidence")
+                preds.append({k: out[k][j].float().cpu().numpy() for k in keys})
     return items, preds
 
 
