@@ -20,7 +20,8 @@ def add_parser(sub) -> None:
         "--init",
         default=None,
         metavar="CKPT",
-        help="start a new run from a checkpoint's weights (matching names and shapes), or "
+        help="start a new run from a checkpoint's weights (matching names and shapes; a "
+        "layer given new trailing inputs is widened with zero weights for them), or "
         "'bundled' for the shipped model; e.g. with --set schedule.stage1=0",
     )
     p.add_argument(

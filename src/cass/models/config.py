@@ -88,10 +88,12 @@ class ModelConfig:
         dense_pixels: with ``pose_head: dense``, each point's vote also sees the pose
             CNN's per-pixel colour feature at that point's pixel (``pose_pho_channels``
             wide; DenseFusion's pixel-wise fusion; our addition, false by default). The
-            averaged F_pho tells a vote nothing about the colour at its own point (a
-            camera's lens, a mug's rim); the pixel under the point does. A checkpoint without it
-            warm-starts one with it unchanged: :func:`cass.training.checkpoint.
-            init_from_checkpoint` starts the new input columns at zero.
+            averaged F_pho tells a vote nothing about the colour at its own point; the
+            pixel under the point does. A checkpoint without it warm-starts one with it
+            unchanged (:func:`cass.training.checkpoint.init_from_checkpoint` starts the
+            new input columns at zero). Continuing the session-8 bundled model with it for
+            2,500 iterations raised all eight test APs of the default pipeline (10°10cm
+            67.4 to 70.5); the extra iterations were not separated from it (README).
         dense_points: votes trained per instance (a random subset of the observed points,
             to bound the cost); inference uses every observed point.
         confidence_weight: ``w`` of the dense head's ``- w * log c`` term (DenseFusion
