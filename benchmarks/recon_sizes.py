@@ -25,6 +25,7 @@ from cass.training.checkpoint import load_checkpoint
 from cass.training.config import config_from_dict
 from cass.training.distributed import DistInfo
 from cass.training.trainer import build_instances, build_model
+from cass.training.validate import instance_batches
 
 
 def extent(cloud: torch.Tensor) -> torch.Tensor:
@@ -37,13 +38,7 @@ def sizes(net, dataset, indices, batch_size: int = 16) -> dict[str, np.ndarray]:
     rows = defaultdict(list)
     net.eval()
     with torch.no_grad():
-        for start in range(0, len(indices), batch_size):
-            chunk = [dataset[int(i)] for i in indices[start : start + batch_size]]
-            batch = {
-                k: torch.stack([c[k] for c in chunk])
-                for k in chunk[0]
-                if torch.is_tensor(chunk[0][k])
-            }
+        for _, batch in instance_batches(dataset, indices, batch_size):
             truth = batch["model_points"]
             vae = net.decoder(net.vae(truth).mu)
             rgbd = net.decoder(net.rgbd_encoder(batch["rgb"], batch["choose"], batch["points"]).mu)

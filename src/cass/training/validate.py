@@ -67,6 +67,21 @@ def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
     return out
 
 
+def instance_batches(dataset, indices, batch_size: int = 16):
+    """Yield ``(items, batch)``: dataset items ``indices`` in chunks, and each chunk's tensors
+    stacked into a batch (``(b, ...)`` per key; non-tensor keys are left out)."""
+    for start in range(0, len(indices), batch_size):
+        chunk = [dataset[int(i)] for i in indices[start : start + batch_size]]
+        yield (
+            chunk,
+            {
+                k: torch.stack([c[k] for c in chunk])
+                for k in chunk[0]
+                if torch.is_tensor(chunk[0][k])
+            },
+        )
+
+
 def predict_instances(net, dataset, indices, device, batch_size: int = 16):
     """Run ``net.predict`` (eval mode, no gradients) on dataset items ``indices``.
 
@@ -79,13 +94,7 @@ def predict_instances(net, dataset, indices, device, batch_size: int = 16):
     net.eval()
     items, preds = [], []
     with torch.no_grad():
-        for start in range(0, len(indices), batch_size):
-            chunk = [dataset[int(i)] for i in indices[start : start + batch_size]]
-            batch = {
-                k: torch.stack([c[k] for c in chunk])
-                for k in chunk[0]
-                if torch.is_tensor(chunk[0][k])
-            }
+        for chunk, batch in instance_batches(dataset, indices, batch_size):
             out = net.predict(to_device(batch, device))
             for j, c in enumerate(chunk):
                 items.append({k: (v.numpy() if torch.is_tensor(v) else v) for k, v in c.items()})
