@@ -24,8 +24,17 @@ VARIANTS = [
     {"pose_head": "dense"},
     {"pose_head": "dense", "no_dm": True, "geo_pool": "max"},
     {"pose_head": "dense", "no_dm": True, "dense_pixels": True},
+    {"rgbd_pool": "mean+max"},
 ]
-VARIANT_IDS = [*IDS, "geo_max", "geo_mean+max_no_cass", "dense", "dense_no_dm_max", "dense_pixels"]
+VARIANT_IDS = [
+    *IDS,
+    "geo_max",
+    "geo_mean+max_no_cass",
+    "dense",
+    "dense_no_dm_max",
+    "dense_pixels",
+    "rgbd_mean+max",
+]
 
 
 @pytest.fixture(autouse=True)
@@ -163,6 +172,26 @@ def test_geo_pool_mean_plus_max_widens_f_geo():
     torch.testing.assert_close(seen[0][:, -N:], enc(local, "max"))
     with pytest.raises(InputError, match="'pool'.*got 'mean\\+max'"):
         ModelConfig.tiny(pool="mean+max")  # the VAE's and RGB-D encoder's pool: one kind
+
+
+def test_rgbd_pool_mean_plus_max_feeds_both_poolings_to_the_latent_heads():
+    net = tiny(rgbd_pool="mean+max").eval()
+    N = net.cfg.latent_dim
+    enc = net.rgbd_encoder
+    assert enc.head.mu.in_features == 2 * N and net.cfg.feature_dims == 3 * N
+    seen = []
+    enc.head.register_forward_hook(lambda m, args, out: seen.append(args[0]))
+    fused = []
+    enc.fusion.register_forward_hook(lambda m, args, out: fused.append(out))
+    net.predict(batch_for(net))
+    torch.testing.assert_close(seen[0][:, :N], fused[0].mean(dim=2))
+    torch.testing.assert_close(seen[0][:, N:], fused[0].amax(dim=2))
+    # the default follows `pool`, so configs written before rgbd_pool existed keep theirs
+    assert ModelConfig.tiny(pool="max").rgbd_pooling == "max"
+    assert ModelConfig.tiny(pool="max", rgbd_pool="mean").rgbd_pooling == "mean"
+    assert tiny(pool="max").rgbd_encoder.pool == "max"
+    with pytest.raises(InputError, match="'rgbd_pool'.*got 'sum'"):
+        ModelConfig.tiny(rgbd_pool="sum")
 
 
 def test_set_stage_freezes_batchnorm_statistics_and_survives_train():

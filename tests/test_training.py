@@ -228,6 +228,27 @@ def test_init_widens_a_head_given_new_inputs_without_changing_its_output(tmp_pat
         torch.testing.assert_close(after[key], before[key], msg=key)
 
 
+def test_init_widens_the_rgbd_latent_heads_for_mean_plus_max_without_changing_the_code(tmp_path):
+    from cass.models import CassNet, example_batch
+
+    torch.manual_seed(0)
+    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    old = CassNet(ModelConfig.tiny())
+    path = tmp_path / "mean_pooled.pt"
+    save_checkpoint(path, {"model": old.state_dict(), "categories": cats})
+    new = CassNet(ModelConfig.tiny(rgbd_pool="mean+max"))
+    warm = init_from_checkpoint(new, path, cats)
+    assert sorted(warm["widened"]) == [
+        "rgbd_encoder.head.logvar.weight",
+        "rgbd_encoder.head.mu.weight",
+    ]
+    b = example_batch(old.cfg, 3, 0, 32, seed=1)
+    old.eval(), new.eval()
+    before, after = old.predict(b), new.predict(b)
+    for key in ("code", "recon", "R", "t", "size"):
+        torch.testing.assert_close(after[key], before[key], msg=key)
+
+
 def test_init_starts_a_later_stage_from_another_runs_weights(data, tmp_path):
     first = tmp_path / "stage1_only"
     train(tiny(data, "schedule.stage2=0", "schedule.stage3=0"), first, progress=False)

@@ -97,7 +97,7 @@ class CassNet(nn.Module):
             cfg.pho_channels,
             cfg.cnn_dims,
             cfg.pointnet_dims,
-            cfg.pool,
+            cfg.rgbd_pooling,
             # no_bm: the RGB-D encoder regresses a 3D code, no sampling (and no idle head)
             variational=not (cfg.no_vae or cfg.no_bm),
             logvar_init=cfg.logvar_init,

@@ -23,11 +23,21 @@ from typing import Any
 from cass.categories import CATEGORIES
 from cass.errors import InputError
 
-__all__ = ["ModelConfig", "PRESETS", "TEMPLATES", "POOLS", "GEO_POOLS", "ROTATIONS", "POSE_HEADS"]
+__all__ = [
+    "ModelConfig",
+    "PRESETS",
+    "TEMPLATES",
+    "POOLS",
+    "GEO_POOLS",
+    "RGBD_POOLS",
+    "ROTATIONS",
+    "POSE_HEADS",
+]
 
 TEMPLATES = ("ellipsoid", "sphere")
 POOLS = ("mean", "max")
 GEO_POOLS = (*POOLS, "mean+max")
+RGBD_POOLS = ("pool", *GEO_POOLS)
 ROTATIONS = ("quaternion", "6d")
 POSE_HEADS = ("global", "dense")
 
@@ -56,6 +66,11 @@ class ModelConfig:
             256 = 2 * 128) and runs ``2 * l2 -> f2 -> ... -> latent_dim``. At least three.
         pool: how per-point features become a global one, ``"mean"`` (DenseFusion and the
             CASS release average-pool) or ``"max"`` (PointNet).
+        rgbd_pool: the RGB-D encoder's pooling, if it differs from ``pool`` (the default,
+            ``"pool"``, follows it): ``"mean"``, ``"max"`` or ``"mean+max"`` (both
+            concatenated, so its latent heads see 2N features; our addition). The size is
+            the box of the RGB-D code's reconstruction, and a mean of per-point features
+            says little about how far the observed points reach.
         geo_pool: how F_geo pools its PointNet's per-point features, ``"mean"`` (the
             release; every preset), ``"max"`` or ``"mean+max"`` (both concatenated, so
             F_geo is 2N wide). The weights stay shared with the VAE
@@ -152,6 +167,7 @@ class ModelConfig:
     cnn_dims: tuple[int, ...] = (32, 64, 128, 256)
     pointnet_dims: tuple[int, ...] = (64, 128, 256, 512)
     pool: str = "mean"
+    rgbd_pool: str = "pool"
     geo_pool: str = "mean"
     decoder_hidden: int = 512
     template: str = "ellipsoid"
@@ -211,7 +227,12 @@ class ModelConfig:
                 f"model config key 'flip_categories': unknown categories {unknown}; expected "
                 f"names among {sorted(names)}, comma-separated"
             )
-        for name, allowed in (("pool", POOLS), ("geo_pool", GEO_POOLS), ("pose_head", POSE_HEADS)):
+        for name, allowed in (
+            ("pool", POOLS),
+            ("rgbd_pool", RGBD_POOLS),
+            ("geo_pool", GEO_POOLS),
+            ("pose_head", POSE_HEADS),
+        ):
             if getattr(self, name) not in allowed:
                 raise InputError(
                     f"model config key {name!r}: expected one of {list(allowed)}, got "
@@ -237,6 +258,11 @@ class ModelConfig:
     def flip_category_names(self) -> list[str]:
         """The names in :attr:`flip_categories`."""
         return [n.strip() for n in self.flip_categories.split(",") if n.strip()]
+
+    @property
+    def rgbd_pooling(self) -> str:
+        """The RGB-D encoder's pooling: :attr:`rgbd_pool`, or :attr:`pool` for ``"pool"``."""
+        return self.pool if self.rgbd_pool == "pool" else self.rgbd_pool
 
     @property
     def feature_dims(self) -> int:

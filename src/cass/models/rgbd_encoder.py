@@ -33,7 +33,8 @@ class RGBDEncoder(nn.Module):
         pointnet_dims: ``(l1, l2, f1, f2, ...)``; geometry ``3 -> l1 -> l2`` and colour
             ``pho_channels -> l1 -> l2``, concatenated (``2 * l2``, the ``f1`` slot), then
             ``f2 -> ... -> N``.
-        pool: ``"mean"`` or ``"max"`` over the points.
+        pool: ``"mean"``, ``"max"`` or ``"mean+max"`` over the points (the last gives
+            the latent heads ``2N`` features, the mean first).
         variational: Gaussian heads with sampling (VAE) or a deterministic code.
         logvar_init: initial bias of the log-variance head.
 
@@ -56,12 +57,15 @@ class RGBDEncoder(nn.Module):
         dims = [int(d) for d in pointnet_dims]
         if len(dims) < 3:
             raise InputError(f"pointnet_dims: expected at least 3 widths, got {dims}")
+        if pool not in ("mean", "max", "mean+max"):
+            raise InputError(f"pool: expected 'mean', 'max' or 'mean+max', got {pool!r}")
         self.pool = pool
         self.cnn = PhotometricCNN(pho_channels, cnn_dims)
         self.geometry = point_mlp(3, dims[:2])
         self.colour = point_mlp(pho_channels, dims[:2])
         self.fusion = point_mlp(2 * dims[1], [*dims[3:], latent_dim])
-        self.head = LatentHead(latent_dim, latent_dim, variational, logvar_init)
+        pooled_dim = 2 * latent_dim if pool == "mean+max" else latent_dim
+        self.head = LatentHead(pooled_dim, latent_dim, variational, logvar_init)
 
     def forward(self, rgb: Tensor, choose: Tensor, points: Tensor) -> Latent:
         """Encode one RGB-D observation per row.
