@@ -21,11 +21,7 @@ import numpy as np
 import torch
 
 from cass.categories import by_id
-from cass.training.checkpoint import load_checkpoint
-from cass.training.config import config_from_dict
-from cass.training.distributed import DistInfo
-from cass.training.trainer import build_instances, build_model
-from cass.training.validate import instance_batches
+from cass.training.validate import instance_batches, load_model_and_split
 
 
 def extent(cloud: torch.Tensor) -> torch.Tensor:
@@ -52,6 +48,11 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1]) if len(a) > 2 and a.std() > 0 and b.std() > 0 else np.nan
 
 
+def fmt(values, digits: int = 1) -> str:
+    """``a / b / c`` with ``digits`` decimals."""
+    return " / ".join(f"{x:.{digits}f}" for x in values)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint")
@@ -61,12 +62,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    ckpt = load_checkpoint(args.checkpoint)
-    cfg = config_from_dict(ckpt["config"], args.checkpoint)
-    cfg.data.root = args.data
-    net, model_config = build_model(cfg)
-    net.load_state_dict(ckpt["model"])
-    dataset = build_instances(cfg, model_config, args.split, None, DistInfo())
+    net, dataset = load_model_and_split(args.checkpoint, args.data, args.split)
     n = min(args.instances, len(dataset))
     indices = np.linspace(0, len(dataset) - 1, n).round().astype(int)
     print(f"{args.checkpoint}, {args.split}: {n} instances; extents in cm")
@@ -78,10 +74,6 @@ def main() -> None:
     print("|---|---:|---|---|---:|---|---|---:|---|")
     for name, rows in sizes(net, dataset, indices).items():
         true, vae, rgbd = rows[:, :3] * 100, rows[:, 3:6] * 100, rows[:, 6:] * 100
-
-        def fmt(v, digits=1):
-            return " / ".join(f"{x:.{digits}f}" for x in v)
-
         cells = [name, str(len(rows)), fmt(true.mean(0))]
         for pred in (vae, rgbd):
             err = np.abs(pred - true)

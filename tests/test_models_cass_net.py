@@ -23,7 +23,7 @@ VARIANTS = [
     {"geo_pool": "mean+max", "no_cass": True},
     {"pose_head": "dense"},
     {"pose_head": "dense", "no_dm": True, "geo_pool": "max"},
-    {"pose_head": "dense", "no_dm": True, "dense_pixels": True},
+    {"pose_head": "dense", "dense_pixels": True},
     {"rgbd_pool": "mean+max"},
 ]
 VARIANT_IDS = [
@@ -360,8 +360,17 @@ def test_dense_head_keeps_the_most_confident_vote_of_every_point(pixels):
     raw = net.pose_head(*_dense_inputs(net, b))
     torch.testing.assert_close(votes.offset, b["points"] + raw.offset)
     net.set_stage(2)  # training: a random subset of dense_points votes per instance
-    pose = net._pose(b, net.rgbd_encoder(b["rgb"], b["choose"], b["points"]))
+    rgbd = net.rgbd_encoder(b["rgb"], b["choose"], b["points"])
+    torch.manual_seed(7)
+    pose = net._pose(b, rgbd)
     assert pose.votes.confidence.shape == (3, 5)
+    # the subset's points, per-point features and pixels are the same points
+    torch.manual_seed(7)
+    pick = torch.randperm(P)[:5]
+    feats, per_point, cls, pix = _dense_inputs(net, b)
+    raw = net.pose_head(feats, per_point[:, :, pick], cls, None if pix is None else pix[:, :, pick])
+    torch.testing.assert_close(pose.votes.offset, b["points"][:, pick] + raw.offset)
+    torch.testing.assert_close(pose.votes.confidence, raw.confidence)
 
 
 def _dense_inputs(net, b):

@@ -212,7 +212,9 @@ def test_init_widens_a_head_given_new_inputs_without_changing_its_output(tmp_pat
     cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
     old = CassNet(ModelConfig.tiny(pose_head="dense"))
     path = tmp_path / "geometry_votes.pt"
-    save_checkpoint(path, {"model": old.state_dict(), "categories": cats})
+    save_checkpoint(
+        path, {"model": old.state_dict(), "categories": cats, "model_config": old.cfg.to_dict()}
+    )
     new = CassNet(ModelConfig.tiny(pose_head="dense", dense_pixels=True))
     warm = init_from_checkpoint(new, path, cats)
     firsts = [f"pose_head.{b}.0.weight" for b in ("confidence", "rotation", "translation")]
@@ -235,7 +237,9 @@ def test_init_widens_the_rgbd_latent_heads_for_mean_plus_max_without_changing_th
     cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
     old = CassNet(ModelConfig.tiny())
     path = tmp_path / "mean_pooled.pt"
-    save_checkpoint(path, {"model": old.state_dict(), "categories": cats})
+    save_checkpoint(
+        path, {"model": old.state_dict(), "categories": cats, "model_config": old.cfg.to_dict()}
+    )
     new = CassNet(ModelConfig.tiny(rgbd_pool="mean+max"))
     warm = init_from_checkpoint(new, path, cats)
     assert sorted(warm["widened"]) == [
@@ -247,6 +251,37 @@ def test_init_widens_the_rgbd_latent_heads_for_mean_plus_max_without_changing_th
     before, after = old.predict(b), new.predict(b)
     for key in ("code", "recon", "R", "t", "size"):
         torch.testing.assert_close(after[key], before[key], msg=key)
+
+
+@pytest.mark.parametrize(
+    ("before", "after", "layers"),
+    [
+        # the max-trained columns would receive the mean, which goes first
+        ({"pool": "max"}, {"pool": "max", "rgbd_pool": "mean+max"}, ["rgbd_encoder.head."]),
+        # F_vf is inserted before F_pho and F_geo, so the old columns would shift
+        ({"no_cass": True}, {}, ["pose_head.rotation.0.", "pose_head.translation.0."]),
+        # the pixel columns would land on F_geo's new max half
+        (
+            {"pose_head": "dense", "dense_pixels": True},
+            {"pose_head": "dense", "dense_pixels": True, "geo_pool": "mean+max"},
+            ["pose_head.confidence.0.", "pose_head.rotation.0."],
+        ),
+    ],
+    ids=["max_to_mean+max", "no_cass_to_full", "pixels_then_geo_mean+max"],
+)
+def test_init_restarts_layers_whose_new_inputs_are_not_appended(tmp_path, before, after, layers):
+    from cass.models import CassNet
+
+    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    old = CassNet(ModelConfig.tiny(**before))
+    path = tmp_path / "other_inputs.pt"
+    save_checkpoint(
+        path, {"model": old.state_dict(), "categories": cats, "model_config": old.cfg.to_dict()}
+    )
+    warm = init_from_checkpoint(CassNet(ModelConfig.tiny(**after)), path, cats)
+    assert warm["widened"] == []
+    for prefix in layers:
+        assert any(k.startswith(prefix) for k in warm["skipped"]), prefix
 
 
 def test_init_starts_a_later_stage_from_another_runs_weights(data, tmp_path):

@@ -170,6 +170,29 @@ class CassNet(nn.Module):
             p.requires_grad_(id(p) in trainable)
         self.train()
 
+    def appended_inputs(self, old: ModelConfig) -> list[str]:
+        """Layer weights that take new trailing inputs against a network built from ``old``.
+
+        Only the switches whose new inputs come *after* the old ones qualify, so a warm
+        start can keep the old columns and zero the rest
+        (:func:`cass.training.checkpoint.init_from_checkpoint`): ``dense_pixels`` turned on
+        (the pixel features go last in each vote) and a mean-pooled RGB-D encoder turned
+        ``mean+max`` (the max goes after the mean). Any other width change (``no_cass``,
+        ``geo_pool``, CNN widths) moves or reorders inputs, and those layers start afresh.
+
+        Returns:
+            State-dict names of the weights (dim 1 = input channels).
+        """
+        cfg, names = self.cfg, []
+        if cfg.dense_pixels and not old.dense_pixels and old.pose_head == "dense":
+            if old.feature_dims == cfg.feature_dims:
+                names += [
+                    f"pose_head.{b}.0.weight" for b in ("confidence", "rotation", "translation")
+                ]
+        if cfg.rgbd_pooling == "mean+max" and old.rgbd_pooling == "mean":
+            names += ["rgbd_encoder.head.mu.weight", "rgbd_encoder.head.logvar.weight"]
+        return names
+
     def train(self, mode: bool = True) -> CassNet:
         """``nn.Module.train``, but modules frozen by :meth:`set_stage` stay in eval mode."""
         super().train(mode)

@@ -66,11 +66,13 @@ class ModelConfig:
             256 = 2 * 128) and runs ``2 * l2 -> f2 -> ... -> latent_dim``. At least three.
         pool: how per-point features become a global one, ``"mean"`` (DenseFusion and the
             CASS release average-pool) or ``"max"`` (PointNet).
-        rgbd_pool: the RGB-D encoder's pooling, if it differs from ``pool`` (the default,
-            ``"pool"``, follows it): ``"mean"``, ``"max"`` or ``"mean+max"`` (both
-            concatenated, so its latent heads see 2N features; our addition). The size is
-            the box of the RGB-D code's reconstruction, and a mean of per-point features
-            says little about how far the observed points reach.
+        rgbd_pool: the RGB-D encoder's own pooling: ``"pool"`` (the default: the value of
+            ``pool``, as before this key existed), ``"mean"``, ``"max"`` or ``"mean+max"``
+            (both concatenated, so its latent heads see 2N features; our addition). The
+            size is the box of the RGB-D code's reconstruction, and a mean of per-point
+            features says little about how far the observed points reach. A mean-pooled
+            checkpoint warm-starts a ``mean+max`` one exactly (the max's weights start at
+            zero; :meth:`CassNet.appended_inputs`).
         geo_pool: how F_geo pools its PointNet's per-point features, ``"mean"`` (the
             release; every preset), ``"max"`` or ``"mean+max"`` (both concatenated, so
             F_geo is 2N wide). The weights stay shared with the VAE

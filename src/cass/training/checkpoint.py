@@ -147,10 +147,11 @@ def init_from_checkpoint(
     """Warm start: copy every tensor of a checkpoint's model whose name and shape match.
 
     For fine-tuning a trained model with another loss or schedule, or starting a later
-    stage from an earlier run's weights. A layer weight that this model holds with more
-    input channels (dim 1; e.g. a dense head given per-pixel features, which go last) is
-    *widened*: the checkpoint's columns come first and the new ones start at zero, so the
-    layer computes what it did until training moves them. Tensors the checkpoint lacks or
+    stage from an earlier run's weights. A layer weight that the network names in
+    ``net.appended_inputs(checkpoint's model config)`` (:meth:`CassNet.appended_inputs`:
+    e.g. a dense head given per-pixel features, which go last) is *widened*: the
+    checkpoint's columns come first and the new ones start at zero, so the layer computes
+    what it did until training moves them. Tensors the checkpoint lacks or
     holds with another shape (e.g. a pose head with another rotation output) keep their
     initialisation, and so do those of the modules in ``skip`` (e.g. a pose head trained
     on other features, which is a poor start for new ones).
@@ -186,6 +187,7 @@ def init_from_checkpoint(
     if not isinstance(theirs, dict):
         raise InputError(f"--init {path}: the checkpoint holds no 'model' weights")
     state = net.state_dict()
+    appendable = set(_appended_inputs(net, ckpt, path))
     prefixes = tuple(f"{m}." for m in skip)
     copies: dict[str, torch.Tensor] = {}
     widened = []
@@ -194,7 +196,7 @@ def init_from_checkpoint(
             continue
         if theirs[k].shape == v.shape:
             copies[k] = theirs[k]
-        elif _narrower_inputs(theirs[k], v):
+        elif k in appendable and _narrower_inputs(theirs[k], v):
             wide = torch.zeros_like(v)
             wide[:, : theirs[k].shape[1]] = theirs[k]
             copies[k] = wide
@@ -205,6 +207,17 @@ def init_from_checkpoint(
     net.load_state_dict(state)
     loaded = list(copies)
     return {"loaded": loaded, "widened": widened, "skipped": sorted(set(state) - set(loaded))}
+
+
+def _appended_inputs(net: torch.nn.Module, ckpt: dict, path: str | Path) -> list[str]:
+    """The weights ``net`` may widen against the checkpoint's model config (none if it
+    has no ``appended_inputs`` or the checkpoint no ``model_config``)."""
+    if not hasattr(net, "appended_inputs") or "model_config" not in ckpt:
+        return []
+    from cass.models import ModelConfig
+
+    old = ModelConfig.from_dict(normalized_model_config(ckpt["model_config"], path))
+    return net.appended_inputs(old)
 
 
 def _narrower_inputs(theirs: torch.Tensor, ours: torch.Tensor) -> bool:

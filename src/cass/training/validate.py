@@ -1,9 +1,11 @@
 """Validation during training: the NOCS metrics and the reconstruction CD on the val split.
 
-Masks are the ground-truth ones (every annotated instance is a detection with score 1),
-so the numbers measure pose, size and shape, not detection. Each object is ranked by the
-network's pose confidence (1 for the global head), the score ``cass infer --score joint``
-gives with ground-truth masks: with all scores tied, NOCS AP would rank in input order.
+Masks are the ground-truth ones (every annotated instance is detected, with detection
+score 1), so the numbers measure pose, size and shape, not detection. The AP ranks each
+object by the network's pose confidence (1 for the global head), the score ``cass infer
+--score joint`` gives with ground-truth masks: with all scores tied, NOCS AP would rank
+in input order. (Until session 9 validation ranked in input order, so val metrics logged
+by older runs are not comparable with newer ones.)
 """
 
 from __future__ import annotations
@@ -18,6 +20,9 @@ from cass.geometry.boxes import center_on_box
 __all__ = ["predictions_to_results", "make_validator", "VAL_METRICS"]
 
 VAL_METRICS = ("IoU25", "IoU50", "IoU75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
+
+
+_PREDICTED = ("R", "t", "size", "recon", "confidence")  # the predict() outputs scored
 
 
 def _pose_matrix(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -98,8 +103,7 @@ def predict_instances(net, dataset, indices, device, batch_size: int = 16):
             out = net.predict(to_device(batch, device))
             for j, c in enumerate(chunk):
                 items.append({k: (v.numpy() if torch.is_tensor(v) else v) for k, v in c.items()})
-                keys = ("R", "t", "size", "recon", "confidence")
-                preds.append({k: out[k][j].float().cpu().numpy() for k in keys})
+                preds.append({k: out[k][j].float().cpu().numpy() for k in _PREDICTED})
     return items, preds
 
 
@@ -159,6 +163,27 @@ def make_validator(cfg, model_config: dict, device: torch.device, batch_size: in
     return validate
 
 
+def load_model_and_split(checkpoint, data: str, split: str):
+    """A checkpoint's network (on the CPU, train mode) and a split's instances, built with
+    the checkpoint's own config (no augmentation).
+
+    Returns:
+        ``(net, dataset)``: the :class:`~cass.models.CassNet` and its
+        :class:`~cass.datasets.instances.InstanceDataset` of ``data``'s ``split``.
+    """
+    from cass.training.checkpoint import load_checkpoint
+    from cass.training.config import config_from_dict
+    from cass.training.distributed import DistInfo
+    from cass.training.trainer import build_instances, build_model
+
+    ckpt = load_checkpoint(checkpoint)
+    cfg = config_from_dict(ckpt["config"], str(checkpoint))
+    cfg.data.root = str(data)
+    net, model_config = build_model(cfg)
+    net.load_state_dict(ckpt["model"])
+    return net, build_instances(cfg, model_config, split, None, DistInfo())
+
+
 def evaluate_checkpoint(checkpoint, data: str, split: str, out_dir, device: str = "auto"):
     """Score a trained model on a split with ground-truth masks; writes the NOCS result
     pickles (``results_*.pkl``, scorable by ``cass evaluate``) and the report to ``out_dir``.
@@ -169,19 +194,11 @@ def evaluate_checkpoint(checkpoint, data: str, split: str, out_dir, device: str 
     from pathlib import Path
 
     from cass.evaluation import save_result
-    from cass.training.checkpoint import load_checkpoint
-    from cass.training.config import config_from_dict
-    from cass.training.distributed import DistInfo
-    from cass.training.trainer import build_instances, build_model, select_device
+    from cass.training.trainer import select_device
 
-    ckpt = load_checkpoint(checkpoint)
-    cfg = config_from_dict(ckpt["config"], str(checkpoint))
-    cfg.data.root = str(data)
-    net, model_config = build_model(cfg)
-    net.load_state_dict(ckpt["model"])
+    net, dataset = load_model_and_split(checkpoint, data, split)
     dev = select_device(device)
     net.to(dev)
-    dataset = build_instances(cfg, model_config, split, None, DistInfo())
     items, preds = predict_instances(net, dataset, np.arange(len(dataset)), dev)
     out = Path(out_dir)
     for record in predictions_to_results(items, preds):
