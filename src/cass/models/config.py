@@ -72,7 +72,10 @@ class ModelConfig:
             size is the box of the RGB-D code's reconstruction, and a mean of per-point
             features says little about how far the observed points reach. A mean-pooled
             checkpoint warm-starts a ``mean+max`` one exactly (the max's weights start at
-            zero; :meth:`CassNet.appended_inputs`).
+            zero; :meth:`CassNet.appended_inputs`). From the bundled model, 3,000 stage-1
+            iterations with it cut the test RGB-D size error (median worst axis, mean of
+            the classes) to 2.92 cm, against 3.15 for the same run with the mean (laptops
+            7.04 to 5.70); not bundled, as val did not choose it after stage 2 (README).
         geo_pool: how F_geo pools its PointNet's per-point features, ``"mean"`` (the
             release; every preset), ``"max"`` or ``"mean+max"`` (both concatenated, so
             F_geo is 2N wide). The weights stay shared with the VAE
