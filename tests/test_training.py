@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from cass.categories import NAMES
 from cass.datasets.generate import GenerateConfig, generate
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics
@@ -186,7 +187,7 @@ def test_init_skip_leaves_the_named_modules_at_their_initialisation(tmp_path):
     from cass.models import CassNet
 
     torch.manual_seed(0)
-    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    cats = list(NAMES)
     trained = CassNet(ModelConfig.tiny())
     with torch.no_grad():
         for p in trained.parameters():
@@ -205,18 +206,21 @@ def test_init_skip_leaves_the_named_modules_at_their_initialisation(tmp_path):
         init_from_checkpoint(fresh, path, cats, skip=["pose"])
 
 
+def _save_with_config(path, net) -> None:
+    """A checkpoint of ``net`` as ``--init`` reads it: weights, categories, model config."""
+    ckpt = {"model": net.state_dict(), "categories": list(NAMES), "model_config": net.cfg.to_dict()}
+    save_checkpoint(path, ckpt)
+
+
 def test_init_widens_a_head_given_new_inputs_without_changing_its_output(tmp_path):
     from cass.models import CassNet, example_batch
 
     torch.manual_seed(0)
-    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
     old = CassNet(ModelConfig.tiny(pose_head="dense"))
     path = tmp_path / "geometry_votes.pt"
-    save_checkpoint(
-        path, {"model": old.state_dict(), "categories": cats, "model_config": old.cfg.to_dict()}
-    )
+    _save_with_config(path, old)
     new = CassNet(ModelConfig.tiny(pose_head="dense", dense_pixels=True))
-    warm = init_from_checkpoint(new, path, cats)
+    warm = init_from_checkpoint(new, path, list(NAMES))
     firsts = [f"pose_head.{b}.0.weight" for b in ("confidence", "rotation", "translation")]
     assert sorted(warm["widened"]) == firsts and warm["skipped"] == []
     width = old.state_dict()[firsts[0]].shape[1]
@@ -234,14 +238,11 @@ def test_init_widens_the_rgbd_latent_heads_for_mean_plus_max_without_changing_th
     from cass.models import CassNet, example_batch
 
     torch.manual_seed(0)
-    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
     old = CassNet(ModelConfig.tiny())
     path = tmp_path / "mean_pooled.pt"
-    save_checkpoint(
-        path, {"model": old.state_dict(), "categories": cats, "model_config": old.cfg.to_dict()}
-    )
+    _save_with_config(path, old)
     new = CassNet(ModelConfig.tiny(rgbd_pool="mean+max"))
-    warm = init_from_checkpoint(new, path, cats)
+    warm = init_from_checkpoint(new, path, list(NAMES))
     assert sorted(warm["widened"]) == [
         "rgbd_encoder.head.logvar.weight",
         "rgbd_encoder.head.mu.weight",
@@ -272,13 +273,10 @@ def test_init_widens_the_rgbd_latent_heads_for_mean_plus_max_without_changing_th
 def test_init_restarts_layers_whose_new_inputs_are_not_appended(tmp_path, before, after, layers):
     from cass.models import CassNet
 
-    cats = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
     old = CassNet(ModelConfig.tiny(**before))
     path = tmp_path / "other_inputs.pt"
-    save_checkpoint(
-        path, {"model": old.state_dict(), "categories": cats, "model_config": old.cfg.to_dict()}
-    )
-    warm = init_from_checkpoint(CassNet(ModelConfig.tiny(**after)), path, cats)
+    _save_with_config(path, old)
+    warm = init_from_checkpoint(CassNet(ModelConfig.tiny(**after)), path, list(NAMES))
     assert warm["widened"] == []
     for prefix in layers:
         assert any(k.startswith(prefix) for k in warm["skipped"]), prefix
