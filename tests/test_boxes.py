@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cass.errors import InputError
-from cass.geometry.boxes import box_corners, box_iou, posed_box_corners
+from cass.geometry.boxes import box_corners, box_iou, grow_box_to_points, posed_box_corners
 
 
 def pose(t=(0.0, 0.0, 0.0), rot=None, scale=1.0):
@@ -121,3 +121,45 @@ def test_batched_iou_broadcasts():
 def test_unknown_mode_is_an_input_error():
     with pytest.raises(InputError, match="iou mode 'true'"):
         box_iou(pose(), CUBE, pose(), CUBE, mode="true")
+
+
+def test_grow_box_by_hand_extends_only_where_the_points_reach_out():
+    # box 2 x 2 x 2 at the origin; the points reach x = 3 and z = -2, but stay inside in y
+    points = np.array([[3.0, 0.0, 0.0], [0.0, 0.5, -2.0], [0.0, -0.5, 0.0]])
+    t, size, shift = grow_box_to_points(np.eye(3), np.zeros(3), np.full(3, 2.0), points, 0)
+    np.testing.assert_allclose(size, [4.0, 2.0, 3.0])  # x: [-1, 3], y: [-1, 1], z: [-2, 1]
+    np.testing.assert_allclose(shift, [1.0, 0.0, -0.5])
+    np.testing.assert_allclose(t, shift)
+
+
+def test_grow_box_leaves_a_box_holding_every_point_alone():
+    rng = np.random.default_rng(0)
+    R = Rotation.random(random_state=1).as_matrix()
+    t = np.array([0.1, -0.2, 0.8])
+    inside = rng.uniform(-0.5, 0.5, (200, 3)) * [0.1, 0.2, 0.3]  # half the extents at most
+    t_new, size, shift = grow_box_to_points(R, t, [0.1, 0.2, 0.3], inside @ R.T + t, 0)
+    np.testing.assert_allclose(size, [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(t_new, t)
+    np.testing.assert_allclose(shift, 0, atol=1e-15)
+
+
+def test_grow_box_matches_a_naive_per_axis_reference_under_any_pose():
+    rng = np.random.default_rng(2)
+    R = Rotation.random(random_state=3).as_matrix()
+    t = np.array([0.0, 0.1, 0.6])
+    size = np.array([0.05, 0.1, 0.08])
+    local = rng.normal(0, 0.05, (500, 3))
+    t_new, new_size, shift = grow_box_to_points(R, t, size, local @ R.T + t, 5.0)
+    for axis in range(3):  # one sorted axis at a time
+        lo = min(-size[axis] / 2, np.percentile(local[:, axis], 5))
+        hi = max(size[axis] / 2, np.percentile(local[:, axis], 95))
+        assert new_size[axis] == pytest.approx(hi - lo)
+        assert shift[axis] == pytest.approx((lo + hi) / 2)
+    np.testing.assert_allclose(t_new, t + R @ shift)
+
+
+def test_grow_box_refuses_bad_points_and_percentiles():
+    with pytest.raises(ValueError, match="points"):
+        grow_box_to_points(np.eye(3), np.zeros(3), np.ones(3), np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="percentile"):
+        grow_box_to_points(np.eye(3), np.zeros(3), np.ones(3), np.zeros((4, 3)), 50)

@@ -147,7 +147,9 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
     empty[0, 0] = True
     dets.insert(1, Detection(2, 0.4, empty))
     with pytest.warns(SkippedObjectWarning, match=r"detection 1 \(bowl.*skipped"):
-        objects = est.predict(record.color, record.depth, record.intrinsics, detections=dets)
+        objects = est.predict(
+            record.color, record.depth, record.intrinsics, detections=dets, box="recon"
+        )
     assert len(objects) == len(dets) - 1
     for obj, det in zip(objects, [d for i, d in enumerate(dets) if i != 1], strict=True):
         assert obj.class_id == det.class_id and obj.mask is det.mask
@@ -432,9 +434,12 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert main([*demo, "--segmenters", "gt", "--device", "cpu", "--refine", "icp"]) == 0
     summary = json.loads((tmp_path / "demo" / "gt" / "summary.json").read_text())
     assert summary["refine"] == "icp" and summary["frames_reused"] == 0
-    assert main([*demo, "--segmenters", "gt", "--device", "cpu", "--table", "none"]) == 0
+    assert (
+        main([*demo, "--segmenters", "gt", "--device", "cpu", "--table", "none", "--box", "recon"])
+        == 0
+    )
     summary = json.loads((tmp_path / "demo" / "gt" / "summary.json").read_text())
-    assert summary["table"] == "none" and summary["score"] == "joint"
+    assert summary["table"] == "none" and summary["score"] == "joint" and summary["box"] == "recon"
     capsys.readouterr()
     assert main(["demo", "--threads", "0", "--out", str(tmp_path / "demo")]) == 2
     assert "--threads 0" in capsys.readouterr().err
@@ -494,8 +499,8 @@ def test_table_snap_sets_objects_on_the_plane_and_none_leaves_them(data, model):
     record = NocsDataset(data, "test")[0]
     dets = GtSegmenter()(record)
     args = (record.color, record.depth, record.intrinsics)
-    raw = est.predict(*args, detections=dets, table="none")
-    snapped = est.predict(*args, detections=dets)
+    raw = est.predict(*args, detections=dets, table="none", box="recon")
+    snapped = est.predict(*args, detections=dets, box="recon")
     plane = fit_table_plane(record.depth, record.intrinsics.K, [d.mask for d in dets], 0)
     assert plane is not None and any(o.rest for o in snapped)
     for r, s in zip(raw, snapped, strict=True):
@@ -511,3 +516,59 @@ def test_table_snap_sets_objects_on_the_plane_and_none_leaves_them(data, model):
         assert s.to_json()["rest"] == s.rest
     with pytest.raises(InputError, match="table='floor'"):
         est.predict(*args, detections=dets, table="floor")
+
+
+def test_grown_boxes_hold_the_observed_points_and_keep_the_reconstruction_in_place(data, model):
+    from scipy.spatial import cKDTree
+
+    from cass.inference.estimator import BOX_NEAR_M, BOX_PERCENTILE, ICP_POINTS, _observed_points
+
+    est = Estimator.from_checkpoint(model, device="cpu")
+    record = NocsDataset(data, "test")[0]
+    dets = GtSegmenter()(record)
+    args = (record.color, record.depth, record.intrinsics)
+    recon_box = est.predict(*args, detections=dets, box="recon")
+    grown = est.predict(*args, detections=dets)  # box="grow" is the default
+    assert any(g.grown for g in grown)
+    for j, (r, g) in enumerate(zip(recon_box, grown, strict=True)):
+        np.testing.assert_array_equal(r.R, g.R)  # the pose turns no further
+        assert np.all(g.size >= r.size) and g.grown == bool(np.any(g.size > r.size + 1e-6))
+        np.testing.assert_allclose(g.recon_camera, r.recon_camera, atol=1e-6)
+        # the grown box holds the percentiles of the observed points near the reconstruction
+        observed = _observed_points(record.depth, record.intrinsics.K, g.mask, ICP_POINTS, j)
+        near = cKDTree(r.recon_camera).query(observed)[0] <= BOX_NEAR_M
+        if near.any():  # (the tiny model's reconstruction may miss every point)
+            local = (observed[near] - g.t) @ g.R
+            for q, side in ((BOX_PERCENTILE, -1), (100 - BOX_PERCENTILE, 1)):
+                assert np.all(side * np.percentile(local, q, axis=0) <= g.size / 2 + 1e-7)
+        assert g.to_json()["grown"] == g.grown
+    with pytest.raises(InputError, match="box='tight'"):
+        est.predict(*args, detections=dets, box="tight")
+
+
+def test_only_points_near_the_reconstruction_grow_the_box():
+    from cass.inference.estimator import BOX_NEAR_M, _grow_box
+    from cass.inference.records import ObjectEstimate
+
+    # a reconstruction filling the cube [-5 cm, 5 cm]^3, posed 1 m in front of the camera
+    grid = np.linspace(-0.05, 0.05, 11)
+    recon = np.stack(np.meshgrid(grid, grid, grid), -1).reshape(-1, 3)
+    t = np.array([0.0, 0.0, 1.0])
+
+    def grown(observed):
+        obj = ObjectEstimate(
+            class_id=2, score=1.0, R=np.eye(3), t=t.copy(), size=np.full(3, 0.1),
+            recon=recon.astype(np.float32), mask=np.ones((2, 2), bool), n_points=len(observed),
+        )  # fmt: skip
+        _grow_box(obj, np.asarray(observed) + t)
+        return obj
+
+    inside = recon[::7]
+    reach = grown([*inside, *[[0.065, 0.0, 0.0]] * 40])  # 1.5 cm past +x: the object is longer
+    assert reach.grown and reach.size[0] == pytest.approx(0.115, abs=1e-6)
+    np.testing.assert_allclose(reach.size[1:], 0.1, atol=1e-6)
+    np.testing.assert_allclose(reach.t, t + [0.0075, 0, 0], atol=1e-6)
+    leak = grown([*inside, *[[0.0, 0.0, 0.05 + 2 * BOX_NEAR_M]] * 40])  # background behind it
+    assert not leak.grown
+    np.testing.assert_allclose(leak.size, 0.1, atol=1e-6)
+    np.testing.assert_array_equal(leak.t, t)

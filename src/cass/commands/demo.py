@@ -50,6 +50,7 @@ def run(args) -> int:
         args.device,
         score=args.score,
         table=args.table,
+        box=args.box,
     )
     for name, run_ in runs.items():
         print(f"\n## segmenter: {name}\n")

@@ -59,6 +59,7 @@ def run(args) -> int:
         refine=args.refine,
         score=args.score,
         table=args.table,
+        box=args.box,
         limit=args.limit,
         overlays=args.overlays,
     )

@@ -88,6 +88,7 @@ def run(args) -> int:
         refine=args.refine,
         score=args.score,
         table=args.table,
+        box=args.box,
         depth_name=f"--depth {args.depth} (scale {args.depth_scale:g})",
     )
     out = Path(args.out)
@@ -104,6 +105,7 @@ def run(args) -> int:
             "refine": estimator.resolve_refine(args.refine),
             "score": args.score,
             "table": args.table,
+            "box": args.box,
         },
     )
     outputs.write_json(out / "detections.json", report)

@@ -46,6 +46,7 @@ __all__ = [
     "IOU_MODES",
     "box_corners",
     "center_on_box",
+    "grow_box_to_points",
     "posed_box_corners",
     "posed_box_corners_columns",
     "iou_from_corner_columns",
@@ -203,3 +204,37 @@ def center_on_box(R: np.ndarray, t: np.ndarray, recon: np.ndarray):
     lo, hi = recon.min(axis=0), recon.max(axis=0)
     c = (lo + hi) / 2
     return t + R @ c, hi - lo, recon - c
+
+
+def grow_box_to_points(
+    R: np.ndarray, t: np.ndarray, size: np.ndarray, points: np.ndarray, percentile: float = 2.0
+):
+    """Grow a posed box until it holds the robust extent of observed points.
+
+    A reconstruction sees the whole object but guesses its size; the depth points see only
+    the visible part, but where they reach the object reaches too. So along each object
+    axis the box is extended to the ``percentile``-th and ``100 - percentile``-th
+    percentiles of the points (robust to stray pixels at the mask's edge); it never shrinks.
+
+    Args:
+        R: ``(3, 3)`` object-to-camera rotation; t: ``(3,)`` the box centre (camera frame).
+        size: ``(3,)`` the box's extents in the object frame.
+        points: ``(N, 3)`` the object's observed points, camera frame, N >= 1.
+        percentile: in ``[0, 50)``; 0 holds every point.
+
+    Returns:
+        ``(t_new (3,), size_new (3,), shift (3,))``: the grown box's centre and extents, and
+        its centre in the old box's object frame (object-frame clouds centred on the old box
+        become ``cloud - shift``).
+    """
+    if not 0 <= percentile < 50:
+        raise ValueError(f"percentile: expected a value in [0, 50), got {percentile}")
+    P = np.asarray(points, np.float64)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
+        raise ValueError(f"points: expected shape (N >= 1, 3), got {P.shape}")
+    R, t, half = np.asarray(R, np.float64), np.asarray(t, np.float64), np.asarray(size) / 2
+    local = (P - t) @ R  # R^T (p - t) for each row
+    lo = np.minimum(-half, np.percentile(local, percentile, axis=0))
+    hi = np.maximum(half, np.percentile(local, 100 - percentile, axis=0))
+    shift = (lo + hi) / 2
+    return t + R @ shift, hi - lo, shift

@@ -60,9 +60,11 @@ def run_demo(
     progress: bool = True,
     score: str = "joint",
     table: str = "snap",
+    box: str = "grow",
 ) -> dict:
     """Generate ``frames`` test frames and run the model on them with each segmenter
-    (``refine``, ``score`` and ``table`` as for :func:`~cass.inference.run_split.infer_split`).
+    (``refine``, ``score``, ``table`` and ``box`` as for
+    :func:`~cass.inference.run_split.infer_split`).
 
     Returns:
         ``{segmenter: {"report": EvaluationReport, "objects": [(frame, rows)],
@@ -95,6 +97,7 @@ def run_demo(
             refine=refine,
             score=score,
             table=table,
+            box=box,
             overlays=frames,
             progress=progress,
             restart=True,  # the demo's own folder: results of other settings are replaced

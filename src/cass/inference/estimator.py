@@ -4,8 +4,9 @@ Pipeline per frame: validate the inputs; segment (or take given detections); bui
 object's crop and observed points exactly as in training; run the network on all objects
 of the frame in one batch; centre each reconstruction on its box (the box is the
 reconstruction's axis-aligned extent, paper 3.3, and the pose is moved to the box centre
-so that NOCS-style ``[R|t]`` with ``+-size/2`` describes the box); optionally refine with
-ICP against the observed points.
+so that NOCS-style ``[R|t]`` with ``+-size/2`` describes the box); then, each optional:
+refine with ICP against the observed points, stand objects exactly on the table plane, and
+grow each box to hold the object's observed points.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from cass.categories import resolve
 from cass.datasets.item import InputSpec
 from cass.datasets.window import depth_to_mm
 from cass.errors import InputError
-from cass.geometry.boxes import center_on_box
+from cass.geometry.boxes import center_on_box, grow_box_to_points
 from cass.geometry.projection import backproject
 from cass.inference.inputs import (
     check_depth_units,
@@ -39,6 +40,8 @@ __all__ = [
     "SCORE_MODES",
     "SCORE_HELP",
     "TABLE_HELP",
+    "BOX_HELP",
+    "BOX_MODES",
     "check_modes",
     "SkippedObjectWarning",
     "parse_refine",
@@ -66,9 +69,25 @@ TABLE_HELP = (
 )
 
 
-def check_modes(score: str, table: str) -> None:
-    """Raise :class:`InputError` naming a ``score`` or ``table`` mode that does not exist."""
-    for name, value, allowed in (("score", score, SCORE_MODES), ("table", table, TABLE_MODES)):
+BOX_MODES = ("grow", "recon")
+BOX_PERCENTILE = 2.0  # the observed points' extent, robust to stray pixels at mask edges
+BOX_NEAR_M = 0.02  # only points this close to the reconstruction grow the box (not leaks)
+
+BOX_HELP = (
+    "'grow' (default): the box of the reconstruction, grown along each object axis to hold "
+    f"the observed depth points ({BOX_PERCENTILE:g}th to {100 - BOX_PERCENTILE:g}th "
+    "percentile); 'recon': the reconstruction's box alone, as in the CASS paper"
+)
+
+
+def check_modes(score: str, table: str, box: str = "grow") -> None:
+    """Raise :class:`InputError` naming a ``score``, ``table`` or ``box`` mode that does not
+    exist."""
+    for name, value, allowed in (
+        ("score", score, SCORE_MODES),
+        ("table", table, TABLE_MODES),
+        ("box", box, BOX_MODES),
+    ):
         if value not in allowed:
             raise InputError(f"{name}={value!r}: expected one of {list(allowed)}")
 
@@ -105,7 +124,7 @@ def parse_refine(spec: str, categories: Sequence[str]) -> tuple[str, frozenset[i
 
 
 KEYS = ("rgb", "choose", "points", "class_id")
-ICP_POINTS = 500  # observed points given to ICP: distinct mask pixels, up to this many
+ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
 
 
 class SkippedObjectWarning(UserWarning):
@@ -228,6 +247,7 @@ class Estimator:
         depth_name: str = "depth",
         score: str = "joint",
         table: str = "snap",
+        box: str = "grow",
     ) -> list[ObjectEstimate]:
         """Estimate every detected object of one frame.
 
@@ -250,6 +270,10 @@ class Estimator:
             table: ``"snap"`` (default): objects resting on the table plane found around
                 them are set exactly upright or on their side (:mod:`cass.inference.table`;
                 :attr:`ObjectEstimate.rest` says which); ``"none"``: no change.
+            box: ``"grow"`` (default): after the steps above, the reconstruction's box is
+                grown along each object axis to hold the observed depth points
+                (:func:`~cass.geometry.boxes.grow_box_to_points`; the reconstruction keeps
+                its place in the camera frame); ``"recon"``: the reconstruction's box.
 
         Returns:
             One :class:`ObjectEstimate` per usable detection, in the detections' order.
@@ -260,7 +284,7 @@ class Estimator:
         H, W = depth.shape
         intr = resolve_intrinsics(intrinsics, W, H)
         _, mode, refined_ids = self._refine_plan(refine)
-        check_modes(score, table)
+        check_modes(score, table, box)
         check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:
@@ -291,12 +315,13 @@ class Estimator:
                 n_points=int(item["n_valid"]),
             )
             refined = mode != "none" and (refined_ids is None or det.class_id in refined_ids)
-            if refined or plane is not None:
-                observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
+            observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
             if refined:
                 obj = _refined(obj, observed, scale=mode == "icp-scale")
             if plane is not None and touches(plane, observed):
                 obj.R, obj.rest = rest_on_table(obj.R, plane)
+            if box == "grow":
+                _grow_box(obj, observed)
             objects.append(obj)
         return objects
 
@@ -346,6 +371,20 @@ def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:
     if len(points) > n:
         points = points[np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))]
     return points
+
+
+def _grow_box(obj: ObjectEstimate, observed: np.ndarray) -> None:
+    """Grow ``obj``'s box to hold the points of ``observed`` (``(N, 3)``) that lie near its
+    reconstruction, moving its centre with it."""
+    from scipy.spatial import cKDTree
+
+    near = observed[cKDTree(obj.recon_camera).query(observed)[0] <= BOX_NEAR_M]
+    if len(near) == 0:
+        return
+    t, size, shift = grow_box_to_points(obj.R, obj.t, obj.size, near, BOX_PERCENTILE)
+    obj.grown = bool(np.any(size > obj.size + 1e-6))  # by more than float rounding
+    obj.t, obj.size = t, size
+    obj.recon = (obj.recon - shift).astype(np.float32)
 
 
 def _refined(obj: ObjectEstimate, observed: np.ndarray, scale: bool) -> ObjectEstimate:

@@ -63,8 +63,10 @@ class ObjectEstimate:
             ``detection_score * pose_confidence`` (see ``Estimator.predict``'s ``score``).
         R: ``(3, 3)`` rotation, camera <- object.
         t: ``(3,)`` translation, metres: the centre of the object's box.
-        size: ``(3,)`` metric box extents (the reconstruction's axis-aligned box).
-        recon: ``(M, 3)`` reconstructed cloud in the object frame, metres, centred on its box.
+        size: ``(3,)`` metric box extents: the reconstruction's axis-aligned box, grown to
+            hold the observed points when ``grown``.
+        recon: ``(M, 3)`` reconstructed cloud in the object frame, metres, centred on its own
+            box (off centre by what the box grew).
         mask: ``(H, W)`` bool, the mask the estimate came from.
         n_points: observed depth points inside the mask.
         refined: whether ICP refinement changed the pose.
@@ -73,6 +75,8 @@ class ObjectEstimate:
         pose_confidence: the pose head's confidence in (0, 1] (1 for a model without one).
         rest: ``"standing"`` or ``"lying"`` when the rotation was set to rest exactly on the
             table plane found in the frame (:mod:`cass.inference.table`), else ``None``.
+        grown: whether the box was grown to hold the observed depth points
+            (``Estimator.predict``'s ``box="grow"``).
     """
 
     class_id: int
@@ -88,6 +92,7 @@ class ObjectEstimate:
     detection_score: float = 1.0
     pose_confidence: float = 1.0
     rest: str | None = None
+    grown: bool = False
 
     @property
     def category(self) -> str:
@@ -136,4 +141,5 @@ class ObjectEstimate:
             "n_points": int(self.n_points),
             "refined": bool(self.refined),
             "scale": round(float(self.scale), 6),
+            "grown": bool(self.grown),
         }

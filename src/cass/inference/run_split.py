@@ -91,6 +91,7 @@ def infer_split(
     refine: str = "auto",
     score: str = "joint",
     table: str = "snap",
+    box: str = "grow",
     limit: int | None = None,
     overlays: int = 0,
     progress: bool = True,
@@ -110,11 +111,15 @@ def infer_split(
             ``pred_scores`` holds (see :meth:`~cass.inference.estimator.Estimator.predict`).
         table: ``snap`` (objects resting on the table plane stand or lie exactly on it) or
             ``none`` (see :mod:`cass.inference.table`).
+        box: ``grow`` (the reconstruction's box grown to hold the observed points) or
+            ``recon`` (the reconstruction's box alone; see
+            :meth:`~cass.inference.estimator.Estimator.predict`).
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
         restart: when ``out_dir`` holds results made with other settings (data, split,
-            segmenter, refinement, score, table, checkpoint), delete them and start over; otherwise
-            that is an error. Results made with the same settings are always reused.
+            segmenter, refinement, score, table, box, checkpoint), delete them and start
+            over; otherwise that is an error. Results made with the same settings are always
+            reused.
 
     Returns:
         The summary: frames done / skipped / reused and median times in ms.
@@ -127,7 +132,7 @@ def infer_split(
     from cass.viz import write_rgb_png
 
     refine = estimator.resolve_refine(refine)  # a bad spec fails before any frame is read
-    check_modes(score, table)
+    check_modes(score, table, box)
     dataset = NocsDataset(root, split)
     if len(dataset) == 0:
         raise InputError(f"{root}/{split}: no complete frames")
@@ -141,6 +146,7 @@ def infer_split(
         "refine": refine,
         "score": score,
         "table": table,
+        "box": box,
         "checkpoint": estimator.source,
         "checkpoint_sha256": _sha256(estimator.source),
     }
@@ -170,6 +176,7 @@ def infer_split(
             refine=refine,
             score=score,
             table=table,
+            box=box,
         )
         t2 = time.perf_counter()
         seg_ms.append((t1 - t0) * 1e3)
@@ -192,6 +199,7 @@ def infer_split(
         "refine": refine,
         "score": score,
         "table": table,
+        "box": box,
         "checkpoint": estimator.source,
         "frames": n,
         "frames_run": len(seg_ms),
