@@ -1,5 +1,5 @@
 """Inference latency on CPU (and CUDA when present): segmentation, the network per object
-and per frame, ICP, the table snap, and frames/s end to end.
+and per frame, ICP, the table snap, the box growing, and frames/s end to end.
 
     python benchmarks/bench_infer.py [--checkpoint MODEL] [--segmenter CKPT] [--frames 20]
         [--objects 5] [--threads 2] [--device cpu]
@@ -8,9 +8,9 @@ Frames are generated on the fly (test split, unseen instances) with exactly ``--
 annotated objects each where the scene allows it. Per frame: the builtin segmenter on the
 full 640x480 frame, then the estimator on the ground-truth masks of the frame's objects
 (so every frame has the same object count), then ICP, then the table snap (plane fit and
-rest-pose turns). Medians over ``--frames`` frames after 2 warm-up frames. "per object
-(batch 1)" runs each object alone; "segment + estimate" is the default pipeline (table
-snap on, ICP off).
+rest-pose turns), then the box growing. Medians over ``--frames`` frames after 2 warm-up
+frames. "per object (batch 1)" runs each object alone; "segment + estimate" is the default
+pipeline without ICP (table snap and box growing on).
 """
 
 from __future__ import annotations
@@ -59,16 +59,19 @@ def main() -> None:
         records = [r for r in ds if len(r.class_ids) >= args.objects][: args.frames + 2]
     if len(records) < 3:
         raise SystemExit(f"too few generated frames with {args.objects} objects")
-    rows = {k: [] for k in ("segment", "estimate", "icp", "table", "single", "total")}
+    keys = ("segment", "estimate", "icp", "table", "box", "single", "total")
+    rows = {k: [] for k in keys}
     for i, rec in enumerate(records):
         dets = gt(rec)[: args.objects]
         img = (rec.color, rec.depth, rec.intrinsics.K)
         t_seg = _ms(seg, rec)
         # the network alone; refine="auto" adds the ICP row's cost per refined object
-        alone = {"refine": "none", "table": "none"}
+        alone = {"refine": "none", "table": "none", "box": "recon"}
         t_est = _ms(est.predict, *img, detections=dets, **alone)
-        t_icp = _ms(est.predict, *img, detections=dets, refine="icp", table="none")
-        t_table = _ms(est.predict, *img, detections=dets, refine="none", table="snap")
+        t_icp = _ms(est.predict, *img, detections=dets, **{**alone, "refine": "icp"})
+        t_table = _ms(est.predict, *img, detections=dets, **{**alone, "table": "snap"})
+        t_box = _ms(est.predict, *img, detections=dets, **{**alone, "box": "grow"})
+        t_default = _ms(est.predict, *img, detections=dets, refine="none")
         singles = [_ms(est.predict, *img, detections=[d], **alone) for d in dets]
         if i < 2:
             continue  # warm-up
@@ -76,8 +79,9 @@ def main() -> None:
         rows["estimate"].append(t_est)
         rows["icp"].append(t_icp - t_est)
         rows["table"].append(t_table - t_est)
+        rows["box"].append(t_box - t_est)
         rows["single"].append(statistics.median(singles))
-        rows["total"].append(t_seg + t_table)
+        rows["total"].append(t_seg + t_default)
     med = {k: statistics.median(v) for k, v in rows.items()}
     n = args.objects
     print(
@@ -93,6 +97,7 @@ def main() -> None:
     print(f"| estimator, per object (batch 1) | {med['single']:.1f} ms |")
     print(f"| ICP refinement, per object | {med['icp'] / n:.1f} ms |")
     print(f"| table snap, per frame | {med['table']:.1f} ms |")
+    print(f"| box growing, per object | {med['box'] / n:.1f} ms |")
     print(
         f"| segment + estimate, per frame | {med['total']:.1f} ms ({1e3 / med['total']:.1f} "
         "frames/s) |"

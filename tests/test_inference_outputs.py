@@ -38,6 +38,7 @@ def make_object(class_id=6, t=(0.0, 0.0, 0.6), size=(0.10, 0.08, 0.12), score=0.
     size = np.asarray(size, float)
     R = axis_angle_to_matrix(np.array([0.3, 0.5, -0.2]))
     recon = rng.uniform(-0.5, 0.5, size=(200, 3)) * size
+    recon -= (recon.min(0) + recon.max(0)) / 2  # centred on its box, as the estimator gives
     obj = ObjectEstimate(
         class_id=class_id,
         score=score,
@@ -236,6 +237,11 @@ def test_nocs_result_round_trip(tmp_path):
     np.testing.assert_allclose(frame_result.pred_scales, [o.size for o in objs])
     np.testing.assert_allclose(frame_result.pred_scores, [0.87, 0.4], rtol=1e-6)
     np.testing.assert_allclose(frame_result.pred_clouds[1], objs[1].recon, atol=1e-7)
+    # a reconstruction off its box's centre (a grown box) is scored as the shape it is
+    objs[1].recon += np.float32(0.01)
+    moved = nocs_result(objs, "test/00000/0000")["pred_clouds"][1]
+    np.testing.assert_allclose(moved.min(0) + moved.max(0), 0, atol=1e-7)
+    np.testing.assert_allclose(moved, frame_result.pred_clouds[1], atol=1e-6)
     # a rigid pose with metric extents places the same box as the sRT ground truth
     iou = box_iou(frame_result.pred_RTs, frame_result.pred_scales, rec["gt_RTs"], rec["gt_scales"])
     np.testing.assert_allclose(iou, 1.0, atol=1e-9)

@@ -70,13 +70,16 @@ TABLE_HELP = (
 
 
 BOX_MODES = ("grow", "recon")
-BOX_PERCENTILE = 2.0  # the observed points' extent, robust to stray pixels at mask edges
-BOX_NEAR_M = 0.02  # only points this close to the reconstruction grow the box (not leaks)
+# Chosen on 300 val frames among 1 / 2 / 5 % and 1 / 2 / 4 / 6 cm (README, "Measured").
+BOX_PERCENTILE = 1.0  # the observed points' extent, robust to stray pixels at mask edges
+BOX_NEAR_M = 0.04  # only points this close to the reconstruction grow the box: a mask that
+# leaks onto the background or a neighbour must not
 
 BOX_HELP = (
     "'grow' (default): the box of the reconstruction, grown along each object axis to hold "
-    f"the observed depth points ({BOX_PERCENTILE:g}th to {100 - BOX_PERCENTILE:g}th "
-    "percentile); 'recon': the reconstruction's box alone, as in the CASS paper"
+    f"the observed depth points within {BOX_NEAR_M * 100:g} cm of the reconstruction "
+    f"({BOX_PERCENTILE:g}th to {100 - BOX_PERCENTILE:g}th percentile); 'recon': the "
+    "reconstruction's box alone, as in the CASS paper"
 )
 
 
@@ -271,7 +274,8 @@ class Estimator:
                 them are set exactly upright or on their side (:mod:`cass.inference.table`;
                 :attr:`ObjectEstimate.rest` says which); ``"none"``: no change.
             box: ``"grow"`` (default): after the steps above, the reconstruction's box is
-                grown along each object axis to hold the observed depth points
+                grown along each object axis to hold the observed depth points within
+                :data:`BOX_NEAR_M` of the reconstruction
                 (:func:`~cass.geometry.boxes.grow_box_to_points`; the reconstruction keeps
                 its place in the camera frame); ``"recon"``: the reconstruction's box.
 

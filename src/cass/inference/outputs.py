@@ -236,8 +236,9 @@ def nocs_result(
             merged in. Without it (a frame of one's own camera) the ``gt_*`` arrays are
             empty (G = 0): the record is valid for :func:`cass.evaluation.io.save_result`,
             but scoring it would count every prediction as a false positive.
-        clouds: include ``pred_clouds`` (each object's ``(M, 3)`` reconstruction in its
-            object frame, metres), which the reconstruction metrics need.
+        clouds: include ``pred_clouds``, which the reconstruction metrics need: each
+            object's ``(M, 3)`` reconstruction in the canonical frame, metres (centred on its
+            own box, so the shape is scored apart from a box that ``box="grow"`` moved).
 
     Returns:
         ``pred_class_ids (N,) int32``, ``pred_bboxes (N, 4) int32`` ``(y1, x1, y2, x2)``
@@ -255,13 +256,19 @@ def nocs_result(
         "pred_scales": np.array([o.size for o in objects], np.float64).reshape(n, 3),
     }
     if clouds:
-        record["pred_clouds"] = [np.asarray(o.recon, np.float32) for o in objects]
+        record["pred_clouds"] = [_canonical(o.recon) for o in objects]
     if gt is None:
         gt = _no_gt()
     elif not isinstance(gt, Mapping):
         raise InputError(f"gt: expected a dict of gt_* arrays, got {type(gt).__name__}")
     record.update({k: v for k, v in gt.items() if str(k).startswith("gt_")})
     return record
+
+
+def _canonical(recon) -> np.ndarray:
+    """``(M, 3)`` ``recon`` moved to the centre of its own axis-aligned box, float64."""
+    r = np.asarray(recon, np.float64)
+    return r - (r.min(axis=0) + r.max(axis=0)) / 2
 
 
 def _no_gt() -> dict:

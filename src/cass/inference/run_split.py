@@ -183,7 +183,6 @@ def infer_split(
         est_ms.append((t2 - t1) * 1e3)
         objects_total += len(objects)
         result = nocs_result(objects, name, gt=record.gt_dict())
-        result["pred_clouds"] = [o.recon.astype(np.float64) for o in objects]
         clouds = _gt_clouds(models, record)
         if clouds is not None:
             result["gt_clouds"] = clouds
