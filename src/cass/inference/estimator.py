@@ -78,7 +78,7 @@ BOX_NEAR_M = 0.04  # only points this close to the reconstruction grow the box: 
 BOX_HELP = (
     "'grow' (default): the box of the reconstruction, grown along each object axis to hold "
     f"the observed depth points within {BOX_NEAR_M * 100:g} cm of the reconstruction "
-    f"({BOX_PERCENTILE:g}th to {100 - BOX_PERCENTILE:g}th percentile); 'recon': the "
+    f"(between their percentiles {BOX_PERCENTILE:g} and {100 - BOX_PERCENTILE:g}); 'recon': the "
     "reconstruction's box alone, as in the CASS paper"
 )
 
