@@ -59,8 +59,7 @@ def main() -> None:
         records = [r for r in ds if len(r.class_ids) >= args.objects][: args.frames + 2]
     if len(records) < 3:
         raise SystemExit(f"too few generated frames with {args.objects} objects")
-    keys = ("segment", "estimate", "icp", "table", "box", "single", "total")
-    rows = {k: [] for k in keys}
+    rows = {k: [] for k in ("segment", "estimate", "icp", "table", "box", "single", "total")}
     for i, rec in enumerate(records):
         dets = gt(rec)[: args.objects]
         img = (rec.color, rec.depth, rec.intrinsics.K)

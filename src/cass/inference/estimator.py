@@ -319,7 +319,8 @@ class Estimator:
                 n_points=int(item["n_valid"]),
             )
             refined = mode != "none" and (refined_ids is None or det.class_id in refined_ids)
-            observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
+            if refined or plane is not None or box == "grow":
+                observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
             if refined:
                 obj = _refined(obj, observed, scale=mode == "icp-scale")
             if plane is not None and touches(plane, observed):

@@ -19,6 +19,7 @@ import numpy as np
 
 from cass.atomic import atomic_write_bytes, atomic_write_text
 from cass.errors import InputError
+from cass.geometry.boxes import center_on_box
 from cass.geometry.projection import Intrinsics, backproject
 from cass.inference.records import ObjectEstimate
 from cass.shapes.export import write_cloud
@@ -256,19 +257,17 @@ def nocs_result(
         "pred_scales": np.array([o.size for o in objects], np.float64).reshape(n, 3),
     }
     if clouds:
-        record["pred_clouds"] = [_canonical(o.recon) for o in objects]
+        # the shape centred on its own box: a box that box="grow" moved is not scored as CD
+        record["pred_clouds"] = [
+            center_on_box(np.eye(3), np.zeros(3), np.asarray(o.recon, np.float64))[2]
+            for o in objects
+        ]
     if gt is None:
         gt = _no_gt()
     elif not isinstance(gt, Mapping):
         raise InputError(f"gt: expected a dict of gt_* arrays, got {type(gt).__name__}")
     record.update({k: v for k, v in gt.items() if str(k).startswith("gt_")})
     return record
-
-
-def _canonical(recon) -> np.ndarray:
-    """``(M, 3)`` ``recon`` moved to the centre of its own axis-aligned box, float64."""
-    r = np.asarray(recon, np.float64)
-    return r - (r.min(axis=0) + r.max(axis=0)) / 2
 
 
 def _no_gt() -> dict:
