@@ -8,13 +8,14 @@ through the default pipeline (``refine="auto"``, joint score, table snap, ``box=
 with :data:`~cass.inference.estimator.BOX_NEAR_M` and
 :data:`~cass.inference.estimator.BOX_PERCENTILE` set to the values asked, and once with
 ``box="recon"`` as the baseline. Results go to ``OUT/<setting>/results`` (resumable, as
-``cass infer``); the mean row of each NOCS table is printed.
+``cass infer``); the mean row of each NOCS table is printed (APs only, no CD).
 """
 
 from __future__ import annotations
 
 import argparse
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -52,7 +53,9 @@ def main() -> None:
             estimator_module.BOX_PERCENTILE = args.percentile
         folder = Path(args.out) / name
         infer_split(est, args.data, args.split, segmenter, folder, box=box, progress=False)
-        mean = evaluate(load_results(folder / "results")).metrics["mean"]  # percent
+        # the box leaves the shape alone, so the slow CD/EMD is skipped
+        frames = (replace(f, pred_clouds=None) for f in load_results(folder / "results"))
+        mean = evaluate(frames).metrics["mean"]  # percent
         cells = " | ".join(f"{mean[m]:.1f}" for m in METRICS)
         shown = "" if near is None else f"{near * 100:g}"
         pct = "" if near is None else f"{args.percentile:g}"
