@@ -404,6 +404,10 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert "holds 3 results, but they were made with refine 'none', this run has 'icp'" in err
     assert main([*again, "--score", "detection"]) == 2
     assert "score 'joint', this run has 'detection'" in capsys.readouterr().err
+    settings = json.loads((res / "settings.json").read_text())
+    (res / "settings.json").write_text(json.dumps({**settings, "pipeline": 1}))  # older steps
+    assert main(again) == 2
+    assert "made with pipeline 1, this run has 2" in capsys.readouterr().err
     (res / "settings.json").unlink()  # a folder of an older cass: how it was made is unknown
     assert main(again) == 2
     assert "no readable settings.json" in capsys.readouterr().err
@@ -492,7 +496,7 @@ def test_joint_score_is_the_detection_score_times_the_pose_confidence(data, tmp_
         est.predict(*args, detections=dets, score="best")
 
 
-def test_table_snap_sets_objects_on_the_plane_and_none_leaves_them(data, model):
+def test_table_level_sets_objects_on_the_plane_and_none_leaves_them(data, model):
     from cass.inference.table import fit_table_plane
 
     est = Estimator.from_checkpoint(model, device="cpu")
@@ -500,7 +504,7 @@ def test_table_snap_sets_objects_on_the_plane_and_none_leaves_them(data, model):
     dets = GtSegmenter()(record)
     args = (record.color, record.depth, record.intrinsics)
     raw = est.predict(*args, detections=dets, table="none", box="recon")
-    snapped = est.predict(*args, detections=dets, box="recon")
+    snapped = est.predict(*args, detections=dets, table="level", box="recon")
     plane = fit_table_plane(record.depth, record.intrinsics.K, [d.mask for d in dets], 0)
     assert plane is not None and any(o.rest for o in snapped)
     for r, s in zip(raw, snapped, strict=True):
@@ -516,6 +520,33 @@ def test_table_snap_sets_objects_on_the_plane_and_none_leaves_them(data, model):
         assert s.to_json()["rest"] == s.rest
     with pytest.raises(InputError, match="table='floor'"):
         est.predict(*args, detections=dets, table="floor")
+
+
+def test_table_snap_checks_the_ends_of_lying_bottles_and_cans_only(data, model):
+    from cass.categories import by_id
+    from cass.inference.table import fit_table_plane
+
+    est = Estimator.from_checkpoint(model, device="cpu")
+    checked = 0
+    for record in NocsDataset(data, "test"):
+        dets = GtSegmenter()(record)
+        args = (record.color, record.depth, record.intrinsics)
+        level = est.predict(*args, detections=dets, table="level", box="recon")
+        snap = est.predict(*args, detections=dets, box="recon")  # table="snap" is the default
+        plane = fit_table_plane(record.depth, record.intrinsics.K, [d.mask for d in dets], 0)
+        for lv, sn in zip(level, snap, strict=True):
+            assert sn.rest == lv.rest and sn.to_json()["flipped"] == sn.flipped
+            if sn.rest == "lying" and by_id(sn.class_id).symmetry == "y":
+                checked += 1  # still lying on the plane; the box moved by what ICP moved it
+                assert sn.R[:, 1] @ plane.normal == pytest.approx(0, abs=1e-6)
+                assert np.linalg.norm(sn.t - lv.t) < 0.05
+                if not sn.flipped:  # the same end: ICP turned it by a little
+                    assert sn.R[:, 1] @ lv.R[:, 1] > 0.9
+            else:
+                assert not sn.flipped
+                np.testing.assert_array_equal(sn.R, lv.R)
+                np.testing.assert_array_equal(sn.t, lv.t)
+    assert checked > 0  # (the untrained model lays some bottles and cans down)
 
 
 def test_grown_boxes_hold_the_observed_points_and_keep_the_reconstruction_in_place(data, model):

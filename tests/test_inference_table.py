@@ -1,4 +1,5 @@
-"""The table plane: RANSAC against known planes, the smallest turns, rest-pose snapping."""
+"""The table plane: RANSAC against known planes, the smallest turns, rest-pose snapping,
+the end-over-end choice for lying objects."""
 
 import numpy as np
 import pytest
@@ -7,10 +8,13 @@ from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.reader import NocsDataset
 from cass.geometry.projection import Intrinsics
 from cass.geometry.rest_pose import tilt_from_table
-from cass.geometry.rotations import random_rotations, rotation_angle
+from cass.geometry.rotations import axis_angle_to_matrix, random_rotations, rotation_angle
 from cass.inference.table import (
+    END_FIT_CAP_M,
     TablePlane,
     _turn,
+    choose_end,
+    end_fit,
     fit_table_plane,
     ransac_plane,
     rest_on_table,
@@ -160,3 +164,51 @@ def test_random_rotations_end_in_a_rest_pose():
         R2, how = rest_on_table(R, table)
         cos = abs(R2[:, 1] @ table.normal)
         assert cos == pytest.approx(1.0 if how == "standing" else 0.0, abs=1e-9)
+
+
+def test_end_fit_hand_case():
+    recon = np.array([[0.0, 0, 0], [1.0, 0, 0]])
+    R, t = np.eye(3), np.array([0.0, 0, 1.0])
+    observed = np.array([[0.0, 0, 1.01], [1.0, 0.003, 1.0], [0.5, 0.5, 1.0]])  # 1 cm, 3 mm, far
+    want = np.sqrt((0.01**2 + 0.003**2 + END_FIT_CAP_M**2) / 3)
+    assert end_fit(recon, R, t, observed) == pytest.approx(want, rel=1e-9)
+
+
+def _bottle(n=3000, seed=0):
+    """``(N, 3)`` points and outward normals of a bottle centred on its box: a body 8 cm
+    wide from y = -10 to 4 cm, a neck 3 cm wide from 4 to 10 cm, a closed bottom."""
+    rng = np.random.default_rng(seed)
+    y = rng.uniform(-0.10, 0.10, n)
+    r = np.where(y < 0.04, 0.04, 0.015)
+    a = rng.uniform(0, 2 * np.pi, n)
+    points = np.stack([r * np.cos(a), y, r * np.sin(a)], 1)
+    normals = np.stack([np.cos(a), 0 * a, np.sin(a)], 1)
+    k = n // 6  # the bottom disc and the shoulder ring
+    rr = np.sqrt(rng.uniform(0, 1, k)) * 0.04
+    bottom = np.stack([rr * np.cos(a[:k]), np.full(k, -0.10), rr * np.sin(a[:k])], 1)
+    rs = rng.uniform(0.015, 0.04, k)
+    shoulder = np.stack([rs * np.cos(a[:k]), np.full(k, 0.04), rs * np.sin(a[:k])], 1)
+    points = np.concatenate([points, bottom, shoulder])
+    normals = np.concatenate([normals, np.tile([0, -1.0, 0], (k, 1)), np.tile([0, 1.0, 0], (k, 1))])
+    return points, normals
+
+
+def test_choose_end_turns_a_lying_bottle_onto_the_end_its_depth_shows():
+    # camera looks along +z, the table is y = 0.3 m below it (its normal faces the camera)
+    plane = TablePlane(np.array([0.0, -1.0, 0.0]), 0.3, 1.0)
+    # object y along camera x (lying), object z up; the bottle's radius lifts its axis
+    R_true = np.stack([np.cross([1.0, 0, 0], [0, -1.0, 0]), [1.0, 0, 0], [0, -1.0, 0]], 1)
+    t_true = np.array([0.02, 0.26, 0.8])
+    model, normals = _bottle()
+    cam = model @ R_true.T + t_true
+    seen = (normals @ R_true.T * -cam).sum(1) > 0  # faces the camera
+    visible = cam[seen][::4]
+    observed = visible + np.random.default_rng(1).normal(0, 0.001, visible.shape)  # depth noise
+    recon = _bottle(500, seed=2)[0]  # another sample of the same shape, as a decoder gives
+    wrong = axis_angle_to_matrix(plane.normal * np.pi) @ R_true  # the neck on the other side
+    for start, turned in ((R_true, False), (wrong, True)):
+        R, t, flipped = choose_end(recon, start, t_true + [0.005, 0, 0.004], observed, plane)
+        assert flipped is turned
+        assert _angle(R[:, 1], R_true[:, 1]) < 3.0  # the neck where the depth shows it
+        assert _angle(R[:, 1], plane.normal) == pytest.approx(90.0, abs=1e-6)  # still lying
+        assert np.linalg.norm(t - t_true) < 0.01

@@ -5,8 +5,9 @@ object's crop and observed points exactly as in training; run the network on all
 of the frame in one batch; centre each reconstruction on its box (the box is the
 reconstruction's axis-aligned extent, paper 3.3, and the pose is moved to the box centre
 so that NOCS-style ``[R|t]`` with ``+-size/2`` describes the box); then, each optional:
-refine with ICP against the observed points, stand objects exactly on the table plane, and
-grow each box to hold the object's observed points.
+refine with ICP against the observed points, stand objects exactly on the table plane (and
+lay a lying bottle or can on the end its depth shows), and grow each box to hold the
+object's observed points.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cass.categories import resolve
+from cass.categories import by_id, resolve
 from cass.datasets.item import InputSpec
 from cass.datasets.window import depth_to_mm
 from cass.errors import InputError
@@ -31,7 +32,13 @@ from cass.inference.inputs import (
     resolve_intrinsics,
 )
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
-from cass.inference.table import TABLE_MODES, fit_table_plane, rest_on_table, touches
+from cass.inference.table import (
+    TABLE_MODES,
+    choose_end,
+    fit_table_plane,
+    rest_on_table,
+    touches,
+)
 
 __all__ = [
     "Estimator",
@@ -42,6 +49,7 @@ __all__ = [
     "TABLE_HELP",
     "BOX_HELP",
     "BOX_MODES",
+    "PIPELINE_REVISION",
     "check_modes",
     "SkippedObjectWarning",
     "parse_refine",
@@ -65,7 +73,9 @@ SCORE_HELP = (
 TABLE_HELP = (
     "'snap' (default): find the table plane in the depth around the objects and turn each "
     "object that rests on it by the least that makes it stand (or lie) exactly on it, "
-    "keeping the network's yaw; 'none': the network's rotation as it is"
+    "keeping the network's yaw; a lying bottle or can is also turned end over end when "
+    "ICP fits its reconstruction to the depth better that way; 'level': the same without "
+    "the end-over-end check; 'none': the network's rotation as it is"
 )
 
 
@@ -125,6 +135,10 @@ def parse_refine(spec: str, categories: Sequence[str]) -> tuple[str, frozenset[i
         )
     return mode, frozenset(categories.index(n) + 1 for n in wanted)
 
+
+# Raised whenever the same options start to give other results, so that `cass infer` does
+# not mix results made before with new ones (2: table="snap" checks lying objects' ends).
+PIPELINE_REVISION = 2
 
 KEYS = ("rgb", "choose", "points", "class_id")
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
@@ -272,7 +286,10 @@ class Estimator:
                 detection score alone (:data:`SCORE_HELP`).
             table: ``"snap"`` (default): objects resting on the table plane found around
                 them are set exactly upright or on their side (:mod:`cass.inference.table`;
-                :attr:`ObjectEstimate.rest` says which); ``"none"``: no change.
+                :attr:`ObjectEstimate.rest` says which), and a lying bottle or can is laid
+                on whichever end fits the observed points better after ICP
+                (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`);
+                ``"level"``: the rest pose only; ``"none"``: no change.
             box: ``"grow"`` (default): after the steps above, the reconstruction's box is
                 grown along each object axis to hold the observed depth points within
                 :data:`BOX_NEAR_M` of the reconstruction
@@ -299,7 +316,7 @@ class Estimator:
             return []
         out = self._run(items)
         plane = None
-        if table == "snap":
+        if table != "none":
             plane = fit_table_plane(depth, intr.K, [d.mask for d in dets], seed)
         objects = []
         for j, (det, item) in enumerate(zip(dets, items, strict=True)):
@@ -325,6 +342,8 @@ class Estimator:
                 obj = _refined(obj, observed, scale=mode == "icp-scale")
             if plane is not None and touches(plane, observed):
                 obj.R, obj.rest = rest_on_table(obj.R, plane)
+                if table == "snap" and obj.rest == "lying" and _y_symmetric(obj.class_id):
+                    obj.R, obj.t, obj.flipped = choose_end(obj.recon, obj.R, obj.t, observed, plane)
             if box == "grow":
                 _grow_box(obj, observed)
             objects.append(obj)
@@ -376,6 +395,11 @@ def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:
     if len(points) > n:
         points = points[np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))]
     return points
+
+
+def _y_symmetric(class_id: int) -> bool:
+    """Whether the category looks the same turned about its ``y`` axis (bottle, bowl, can)."""
+    return by_id(class_id).symmetry == "y"
 
 
 def _grow_box(obj: ObjectEstimate, observed: np.ndarray) -> None:

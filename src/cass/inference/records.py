@@ -77,6 +77,8 @@ class ObjectEstimate:
             table plane found in the frame (:mod:`cass.inference.table`), else ``None``.
         grown: whether the box was grown to hold the observed depth points
             (``Estimator.predict``'s ``box="grow"``).
+        flipped: whether a lying object was turned end over end to fit its observed points
+            (``Estimator.predict``'s ``table="snap"``).
     """
 
     class_id: int
@@ -93,6 +95,7 @@ class ObjectEstimate:
     pose_confidence: float = 1.0
     rest: str | None = None
     grown: bool = False
+    flipped: bool = False
 
     @property
     def category(self) -> str:
@@ -142,4 +145,5 @@ class ObjectEstimate:
             "refined": bool(self.refined),
             "scale": round(float(self.scale), 6),
             "grown": bool(self.grown),
+            "flipped": bool(self.flipped),
         }

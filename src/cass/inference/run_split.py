@@ -117,9 +117,9 @@ def infer_split(
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
         restart: when ``out_dir`` holds results made with other settings (data, split,
-            segmenter, refinement, score, table, box, checkpoint), delete them and start
-            over; otherwise that is an error. Results made with the same settings are always
-            reused.
+            segmenter, refinement, score, table, box, pipeline revision, checkpoint), delete
+            them and start over; otherwise that is an error. Results made with the same
+            settings are always reused.
 
     Returns:
         The summary: frames done / skipped / reused and median times in ms.
@@ -127,7 +127,7 @@ def infer_split(
     from tqdm import tqdm
 
     from cass.evaluation.io import save_result
-    from cass.inference.estimator import check_modes
+    from cass.inference.estimator import PIPELINE_REVISION, check_modes
     from cass.inference.outputs import draw_overlay, nocs_result
     from cass.viz import write_rgb_png
 
@@ -147,6 +147,7 @@ def infer_split(
         "score": score,
         "table": table,
         "box": box,
+        "pipeline": PIPELINE_REVISION,
         "checkpoint": estimator.source,
         "checkpoint_sha256": _sha256(estimator.source),
     }

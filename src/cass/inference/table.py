@@ -13,6 +13,14 @@ which on a table top is mostly table. Frames where no plane holds most of those 
 objects whose lowest observed points are not on the plane (held in a hand, stacked, or
 their bottom hidden), are left alone. Objects leaning less than 45 degrees are set upright,
 which is wrong for a pile in a bin: pass ``table="none"`` there.
+
+A lying object of a category symmetric about ``y`` (a bottle, a can) has two ways to lie
+that the network tells apart badly, end over end (it is trained to put the end that faces
+the camera first, right for a can's look-alike ends, a coin toss for a bottle's neck):
+:func:`choose_end` tries both (the second is a half turn about the normal through the box
+centre), refines each with ICP against the observed points and keeps the one whose
+reconstruction fits them better. ``table="snap"`` does this; ``table="level"`` only sets
+the rest pose exact.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from cass.geometry.projection import backproject
 from cass.geometry.rest_pose import LYING_TILT_DEG
@@ -32,13 +41,18 @@ __all__ = [
     "ransac_plane",
     "rest_on_table",
     "touches",
+    "choose_end",
+    "end_fit",
     "TABLE_MODES",
 ]
 
-TABLE_MODES = ("snap", "none")
+TABLE_MODES = ("snap", "level", "none")
 RING_FRACTION = 0.15  # ring width around the masks, times the square root of a mask's mean area
 MIN_INLIER_FRACTION = 0.5  # of the ring's points, for the plane to count as the table
 CONTACT_M = 0.03  # an object whose lowest observed points are this close to the plane touches it
+# observed points farther than this from the reconstruction count as this far in end_fit:
+# leaks past the mask edge must not decide (1 / 2 / 3 cm tried on 300 val frames)
+END_FIT_CAP_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -167,3 +181,50 @@ def rest_on_table(R: np.ndarray, plane: TablePlane) -> tuple[np.ndarray, str]:
         return _turn(y, np.sign(cos or 1.0) * n) @ R, "standing"
     flat = y - cos * n
     return _turn(y, flat / np.linalg.norm(flat)) @ R, "lying"
+
+
+def end_fit(recon: np.ndarray, R: np.ndarray, t: np.ndarray, observed: np.ndarray) -> float:
+    """How well a posed reconstruction explains the observed points, metres (lower is
+    better): the root mean square of each observed point's distance to the nearest point
+    of ``recon @ R.T + t``, each capped at :data:`END_FIT_CAP_M`.
+
+    Args:
+        recon: ``(M, 3)`` object frame. R: ``(3, 3)``. t: ``(3,)``.
+        observed: ``(P, 3)`` camera frame, P >= 1.
+    """
+    d = cKDTree(np.asarray(recon, np.float64) @ np.asarray(R).T + t).query(observed)[0]
+    return float(np.sqrt(np.mean(np.minimum(d, END_FIT_CAP_M) ** 2)))
+
+
+def choose_end(
+    recon: np.ndarray, R: np.ndarray, t: np.ndarray, observed: np.ndarray, plane: TablePlane
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The end-over-end choice for an object lying on ``plane``.
+
+    Both ways to lie, ``R`` and the half turn about the plane normal ``Rot(n, pi) @ R``,
+    are refined with ICP (:func:`cass.inference.icp.refine_pose`, rigid) and set on the
+    plane again (:func:`rest_on_table`); the one with the lower :func:`end_fit` is kept.
+
+    Args:
+        recon: ``(M, 3)`` the reconstruction, object frame, metres.
+        R: ``(3, 3)`` rotation already lying on ``plane``. t: ``(3,)`` box centre.
+        observed: ``(P, 3)`` the object's observed points, camera frame.
+        plane: the table.
+
+    Returns:
+        ``(R', t', flipped)``: the chosen pose and whether it is the turned one.
+    """
+    from cass.inference.icp import refine_pose
+
+    R, t = np.asarray(R, np.float64), np.asarray(t, np.float64)
+    best = None
+    for flipped, start in ((False, R), (True, axis_angle_to_matrix(plane.normal * np.pi) @ R)):
+        res = refine_pose(recon, start, t, observed)
+        R_end, how = rest_on_table(res.R, plane)
+        t_end = res.t
+        if how != "lying":  # ICP stood it up: keep the start, which lies
+            R_end, t_end = start, t
+        fit = end_fit(recon, R_end, t_end, observed)
+        if best is None or fit < best[0]:
+            best = (fit, R_end, t_end, flipped)
+    return best[1], best[2], best[3]
