@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 from cass.geometry.projection import backproject
 from cass.geometry.rest_pose import LYING_TILT_DEG
 from cass.geometry.rotations import axis_angle_to_matrix
+from cass.inference.icp import refine_pose
 
 __all__ = [
     "TablePlane",
@@ -214,8 +215,6 @@ def choose_end(
     Returns:
         ``(R', t', flipped)``: the chosen pose and whether it is the turned one.
     """
-    from cass.inference.icp import refine_pose
-
     R, t = np.asarray(R, np.float64), np.asarray(t, np.float64)
     best = None
     for flipped, start in ((False, R), (True, axis_angle_to_matrix(plane.normal * np.pi) @ R)):
