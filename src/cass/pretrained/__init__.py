@@ -1,8 +1,9 @@
 """The bundled model and segmenter, shipped inside the package.
 
 ``cass_cpu.pt`` is the ``cpu`` preset with the dense pose head (``pose_head: dense``,
-``no_dm``, ``geo_pool: max``, ``flip_canonical``, lying instances oversampled, mask and
-crop augmentation; its checkpoint carries that config) trained on our generated data, and
+``no_dm``, ``geo_pool: max``, ``flip_canonical``, ``dense_pixels``, a mean+max-pooled RGB-D
+encoder, lying instances oversampled, mask and crop augmentation; its checkpoint carries
+that config) trained on our generated data, and
 ``segmenter.pt`` the builtin segmenter; README ("The bundled model") gives the commands
 that made them and the metrics they reach.
 """
