@@ -257,6 +257,7 @@ def test_normals_of_a_plane_and_closed_form_eigenvectors():
         (dict(scale_range=(1.2, 1.5)), "scale_range"),
         (dict(iterations=-1), "iterations"),
         (dict(max_distance=0.0), "max_distance"),
+        (dict(lock_weak=1.0), "lock_weak"),
     ],
 )
 def test_bad_arguments_name_the_argument(kwargs, name):
@@ -265,3 +266,42 @@ def test_bad_arguments_name_the_argument(kwargs, name):
     args.update(kwargs)
     with pytest.raises(InputError, match=name):
         refine_pose(args.pop("recon"), args.pop("R"), args.pop("t"), args.pop("observed"), **args)
+
+
+def _hinge(n, rng):
+    """``(n, 3)`` points on two 30 cm wide planes meeting along the x axis (a laptop's base,
+    y = 0, z in [0, 0.2], and its lid, leaning back at 110 degrees): nothing but their far
+    edges says where the pair sits along x."""
+    x = rng.uniform(-0.15, 0.15, n)
+    u = rng.uniform(0.0, 0.2, n)
+    lid = rng.random(n) < 0.5
+    a = np.radians(110.0)
+    y = np.where(lid, u * np.sin(a), 0.0)
+    z = np.where(lid, u * np.cos(a), u)
+    return np.stack([x, y, z], 1)
+
+
+def test_lock_weak_keeps_the_translation_along_a_hinge_and_still_turns():
+    rng = np.random.default_rng(0)
+    recon = _hinge(500, rng)
+    R_true = axis_angle_to_matrix(np.array([0.3, -0.5, 0.2]))
+    t_true = np.array([0.0, 0.05, 0.9])
+    observed = _hinge(3000, rng)[::3] @ R_true.T + t_true
+    observed += rng.normal(0, 0.001, observed.shape)
+    hinge = R_true[:, 0]
+    R0 = axis_angle_to_matrix(np.radians(4.0) * np.array([0.0, 0.6, 0.8])) @ R_true
+    t0 = t_true + 0.01 * np.array([0.3, -0.2, 0.5]) + 0.02 * hinge
+    locked = refine_pose(recon, R0, t0, observed, lock_weak=0.25)
+    assert locked.changed
+    assert np.degrees(rotation_angle(locked.R, R_true)) < 1.0  # the turn is corrected
+    assert abs((locked.t - t0) @ hinge) < 2e-3  # ... but not the slide along the hinge
+    off = locked.t - t_true
+    assert np.linalg.norm(off - (off @ hinge) * hinge) < 3e-3  # across it, t is corrected
+
+
+def test_lock_weak_changes_nothing_where_every_direction_is_constrained():
+    recon, R_true, t_true, obs, R0, t0 = scene(1)
+    free = refine_pose(recon, R0, t0, obs)
+    locked = refine_pose(recon, R0, t0, obs, lock_weak=0.05)
+    np.testing.assert_allclose(locked.R, free.R, atol=1e-12)
+    np.testing.assert_allclose(locked.t, free.t, atol=1e-12)

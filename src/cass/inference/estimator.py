@@ -137,11 +137,17 @@ def parse_refine(spec: str, categories: Sequence[str]) -> tuple[str, frozenset[i
 
 
 # Raised whenever the same options start to give other results, so that `cass infer` does
-# not mix results made before with new ones (2: table="snap" checks lying objects' ends).
-PIPELINE_REVISION = 2
+# not mix results made before with new ones (2: table="snap" checks lying objects' ends;
+# 3: ICP keeps the translation along the direction it hardly constrains, ICP_LOCK_WEAK).
+PIPELINE_REVISION = 3
 
 KEYS = ("rgb", "choose", "points", "class_id")
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
+# refine's ICP keeps the translation along its least-constrained direction when that is
+# constrained less than this fraction of the best (a laptop's hinge; refine_pose's
+# lock_weak). The hinge's ratio is 0.10 for the median val laptop, 0.21 at the 90th
+# percentile; on val_wide 0.35 did better than 0.25 with every weak direction locked
+ICP_LOCK_WEAK = 0.35
 
 
 class SkippedObjectWarning(UserWarning):
@@ -419,7 +425,7 @@ def _grow_box(obj: ObjectEstimate, observed: np.ndarray) -> None:
 def _refined(obj: ObjectEstimate, observed: np.ndarray, scale: bool) -> ObjectEstimate:
     from cass.inference.icp import refine_pose
 
-    res = refine_pose(obj.recon, obj.R, obj.t, observed, scale=scale)
+    res = refine_pose(obj.recon, obj.R, obj.t, observed, scale=scale, lock_weak=ICP_LOCK_WEAK)
     if not res.changed:
         return obj
     obj.R, obj.t = res.R, res.t

@@ -280,6 +280,7 @@ def refine_pose(
     min_points: int = 30,
     min_inlier_fraction: float = 0.3,
     tolerance: float = 3e-4,
+    lock_weak: float = 0.0,
 ) -> IcpResult:
     """Align a posed reconstruction to observed depth points with robust ICP.
 
@@ -303,6 +304,11 @@ def refine_pose(
         min_inlier_fraction: smallest share of final inliers for the result to be kept.
         tolerance: converged when no box corner moved more than this many box diagonals
             in an iteration (and the cut-off has settled).
+        lock_weak: for ``"plane"``, keep the translation where it is along the direction
+            that the matches constrain least, when that is less than this fraction of the
+            best-constrained one (eigenvalues of the weighted sum of ``n n^T`` over the
+            matched normals, each iteration): a laptop's two planes say next to nothing
+            about a slide along its hinge, and ICP drifts there. 0 (default) locks nothing.
 
     Returns:
         The :class:`IcpResult`.
@@ -328,6 +334,8 @@ def refine_pose(
     scale_range = (float(scale_range[0]), float(scale_range[1])) if scale else None
     if not c > 0:
         raise InputError(f"refine_pose: max_distance: expected > 0, got {max_distance}")
+    if not 0 <= lock_weak < 1:
+        raise InputError(f"refine_pose: lock_weak: expected a value in [0, 1), got {lock_weak}")
     if len(observed) < max(min_points, 3):
         return IcpResult(R0.copy(), t0.copy(), 1.0, False, 0, np.nan, np.nan, 0.0)
 
@@ -343,7 +351,9 @@ def refine_pose(
         if np.count_nonzero(keep) < 3:
             break
         done += 1
-        new = model.step(pose, idx[keep], local[keep], observed[keep], w[keep], scale_range)
+        new = model.step(
+            pose, idx[keep], local[keep], observed[keep], w[keep], scale_range, lock_weak
+        )
         step = _corner_shift(corners, pose, new) / diag
         if done > 1 and _corner_shift(corners, previous, new) < tolerance * diag:
             step = 0.0  # a 2-cycle between two sets of matches: as good as converged
@@ -385,9 +395,10 @@ class _Model:
             d = np.maximum(plane, d - self.spacing)
         return d * s, idx, local
 
-    def step(self, pose, idx, local, observed, w, scale_range) -> tuple:
+    def step(self, pose, idx, local, observed, w, scale_range, lock_weak=0.0) -> tuple:
         """One weighted solve from matches ``idx (N,)``, ``local (N, 3)``, ``observed (N, 3)``
-        with weights ``w (N,)``; ``scale_range`` None for a rigid fit.
+        with weights ``w (N,)``; ``scale_range`` None for a rigid fit; ``lock_weak`` as in
+        :func:`refine_pose`.
 
         Returns:
             The new pose ``(s, R, t)``.
@@ -400,7 +411,19 @@ class _Model:
         si, Ri, tau = _plane_step(self.unit[idx], self.normals[idx], local / self.diag, w, scale)
         s, R, t = pose
         s_new = float(np.clip(s * si, *scale_range)) if scale else 1.0
-        return s_new, R @ Ri, t + s * (R @ tau) * self.diag
+        shift = s * (R @ tau) * self.diag
+        if lock_weak > 0:
+            weak = R @ _weak_directions(self.normals[idx], w, lock_weak)  # camera frame
+            shift = shift - weak @ (weak.T @ shift)
+        return s_new, R @ Ri, t + shift
+
+
+def _weak_directions(normals: np.ndarray, w: np.ndarray, ratio: float) -> np.ndarray:
+    """``(3, k)``, k <= 1: the unit direction (object frame) along which point-to-plane
+    matches with ``normals (N, 3)`` and weights ``w (N,)`` constrain a translation least,
+    if that is less than ``ratio`` times the best-constrained direction."""
+    values, vectors = np.linalg.eigh((normals * w[:, None]).T @ normals)
+    return vectors[:, :1] if values[0] < ratio * values[-1] else vectors[:, :0]
 
 
 def _verdict(pose, start, d0, d, c, c_floor, done, min_points, min_fraction) -> IcpResult:
