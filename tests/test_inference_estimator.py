@@ -404,10 +404,12 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert "holds 3 results, but they were made with refine 'none', this run has 'icp'" in err
     assert main([*again, "--score", "detection"]) == 2
     assert "score 'joint', this run has 'detection'" in capsys.readouterr().err
+    from cass.inference.estimator import PIPELINE_REVISION
+
     settings = json.loads((res / "settings.json").read_text())
     (res / "settings.json").write_text(json.dumps({**settings, "pipeline": 1}))  # older steps
     assert main(again) == 2
-    assert "made with pipeline 1, this run has 2" in capsys.readouterr().err
+    assert f"made with pipeline 1, this run has {PIPELINE_REVISION}" in capsys.readouterr().err
     (res / "settings.json").unlink()  # a folder of an older cass: how it was made is unknown
     assert main(again) == 2
     assert "no readable settings.json" in capsys.readouterr().err
