@@ -9,7 +9,8 @@ annotated objects each where the scene allows it. Per frame: the builtin segment
 full 640x480 frame, then the estimator on the ground-truth masks of the frame's objects
 (so every frame has the same object count), then ICP, then the table snap (``level``: plane
 fit and rest-pose turns; ``snap`` adds the end-over-end check of lying bottles and cans,
-timed per checked object over the frames that have one), then the box growing. Medians
+each call of :func:`~cass.inference.table.choose_end` timed on its own), then the box
+growing. Medians
 over ``--frames`` frames after 2 warm-up frames. "per object (batch 1)" runs each object
 alone; "segment + estimate" is the default pipeline without ICP (table snap and box growing
 on).
@@ -25,9 +26,9 @@ import time
 
 import torch
 
-from cass.categories import by_id
 from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.reader import NocsDataset
+from cass.inference import estimator as estimator_module
 from cass.inference.estimator import Estimator
 from cass.inference.segmenters import BuiltinFrameSegmenter, GtSegmenter
 
@@ -37,6 +38,18 @@ def _ms(fn, *args, **kwargs) -> float:
     t0 = time.perf_counter()
     fn(*args, **kwargs)
     return (time.perf_counter() - t0) * 1e3
+
+
+def _timed(fn, times: list):
+    """``fn``, appending the milliseconds of each call to ``times``."""
+
+    def call(*args, **kwargs):
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        times.append((time.perf_counter() - t0) * 1e3)
+        return out
+
+    return call
 
 
 def main() -> None:
@@ -63,7 +76,8 @@ def main() -> None:
     if len(records) < 3:
         raise SystemExit(f"too few generated frames with {args.objects} objects")
     rows = {k: [] for k in ("segment", "estimate", "icp", "table", "box", "single", "total")}
-    ends_ms, ends_checked = 0.0, 0  # the end-over-end check: time and objects checked
+    ends_ms = []  # each end-over-end check the default pipeline (t_default) makes
+    estimator_module.choose_end = _timed(estimator_module.choose_end, ends_ms)
     for i, rec in enumerate(records):
         dets = gt(rec)[: args.objects]
         img = (rec.color, rec.depth, rec.intrinsics.K)
@@ -73,20 +87,16 @@ def main() -> None:
         t_est = _ms(est.predict, *img, detections=dets, **alone)
         t_icp = _ms(est.predict, *img, detections=dets, **{**alone, "refine": "icp"})
         t_table = _ms(est.predict, *img, detections=dets, **{**alone, "table": "level"})
-        t0 = time.perf_counter()
-        snapped = est.predict(*img, detections=dets, **{**alone, "table": "snap"})
-        t_snap = (time.perf_counter() - t0) * 1e3
         t_box = _ms(est.predict, *img, detections=dets, **{**alone, "box": "grow"})
         t_default = _ms(est.predict, *img, detections=dets, refine="none")
         singles = [_ms(est.predict, *img, detections=[d], **alone) for d in dets]
         if i < 2:
-            continue  # warm-up
+            ends_ms.clear()  # warm-up
+            continue
         rows["segment"].append(t_seg)
         rows["estimate"].append(t_est)
         rows["icp"].append(t_icp - t_est)
         rows["table"].append(t_table - t_est)
-        checked = sum(o.rest == "lying" and by_id(o.class_id).symmetry == "y" for o in snapped)
-        ends_ms, ends_checked = ends_ms + (t_snap - t_table) * (checked > 0), ends_checked + checked
         rows["box"].append(t_box - t_est)
         rows["single"].append(statistics.median(singles))
         rows["total"].append(t_seg + t_default)
@@ -105,10 +115,10 @@ def main() -> None:
     print(f"| estimator, per object (batch 1) | {med['single']:.1f} ms |")
     print(f"| ICP refinement, per object | {med['icp'] / n:.1f} ms |")
     print(f"| table snap (`level`: rest poses only), per frame | {med['table']:.1f} ms |")
-    if ends_checked:
+    if ends_ms:
         print(
-            f"| end-over-end check, per lying bottle or can ({ends_checked} checked) | "
-            f"{ends_ms / ends_checked:.1f} ms |"
+            f"| end-over-end check, per lying bottle or can ({len(ends_ms)} checked) | "
+            f"{statistics.median(ends_ms):.1f} ms |"
         )
     print(f"| box growing, per object | {med['box'] / n:.1f} ms |")
     print(
