@@ -10,10 +10,9 @@ full 640x480 frame, then the estimator on the ground-truth masks of the frame's 
 (so every frame has the same object count), then ICP, then the table snap (``level``: plane
 fit and rest-pose turns; ``snap`` adds the end-over-end check of lying bottles and cans,
 each call of :func:`~cass.inference.table.choose_end` timed on its own), then the box
-growing. Medians
-over ``--frames`` frames after 2 warm-up frames. "per object (batch 1)" runs each object
-alone; "segment + estimate" is the default pipeline without ICP (table snap and box growing
-on).
+growing. Medians over ``--frames`` frames after 2 warm-up frames. "per object (batch 1)"
+runs each object alone; "segment + estimate" is the default pipeline without ICP (table
+snap and box growing on).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cass.categories import by_id, resolve
+from cass.categories import is_symmetric, resolve
 from cass.datasets.item import InputSpec
 from cass.datasets.window import depth_to_mm
 from cass.errors import InputError
@@ -348,7 +348,8 @@ class Estimator:
                 obj = _refined(obj, observed, scale=mode == "icp-scale")
             if plane is not None and touches(plane, observed):
                 obj.R, obj.rest = rest_on_table(obj.R, plane)
-                if table == "snap" and obj.rest == "lying" and _y_symmetric(obj.class_id):
+                # bottles and cans (a mug's handle is taken as seen: its ends do not fit apart)
+                if table == "snap" and obj.rest == "lying" and is_symmetric(obj.class_id):
                     obj.R, obj.t, obj.flipped = choose_end(obj.recon, obj.R, obj.t, observed, plane)
             if box == "grow":
                 _grow_box(obj, observed)
@@ -401,11 +402,6 @@ def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:
     if len(points) > n:
         points = points[np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))]
     return points
-
-
-def _y_symmetric(class_id: int) -> bool:
-    """Whether the category looks the same turned about its ``y`` axis (bottle, bowl, can)."""
-    return by_id(class_id).symmetry == "y"
 
 
 def _grow_box(obj: ObjectEstimate, observed: np.ndarray) -> None:
