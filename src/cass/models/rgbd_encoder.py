@@ -66,6 +66,14 @@ class RGBDEncoder(nn.Module):
         self.fusion = point_mlp(2 * dims[1], [*dims[3:], latent_dim])
         pooled_dim = 2 * latent_dim if pool == "mean+max" else latent_dim
         self.head = LatentHead(pooled_dim, latent_dim, variational, logvar_init)
+        if pool == "mean+max":
+            # The heads start on the mean alone and learn to use the max. The max of 500
+            # BatchNorm-ed features reaches 20-60, and default-initialised weights on it
+            # gave log-variances of 26 within two Adam steps and Chamfer spikes of 1e5 m^2
+            # from scratch; warm starts, which widen the heads with zero weights, never did.
+            for linear in (self.head.mu, self.head.logvar):
+                if linear is not None:
+                    nn.init.zeros_(linear.weight[:, latent_dim:])
 
     def forward(self, rgb: Tensor, choose: Tensor, points: Tensor) -> Latent:
         """Encode one RGB-D observation per row.

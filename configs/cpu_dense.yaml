@@ -1,0 +1,41 @@
+# The bundled model's architecture trained from scratch in one command, about two hours
+# on this 2-core machine (2 threads, about 1.1 s per iteration in either stage): the cpu
+# preset with the dense pose head whose votes see their own pixel (model.dense_pixels), a
+# separate max-pooled PointNet for the pose features (no_dm, geo_pool), a mean+max-pooled
+# RGB-D encoder, view-canonical end-over-end targets, lying instances drawn 4x and
+# mask/crop augmentation. Stage 3 is off: fine-tuning everything after stage 2 lowered
+# every val AP (README). The bundled weights came from a longer warm-started chain of
+# these stages (README, "The bundled model"); the README compares the two.
+model_preset: cpu
+seed: 0
+device: auto
+model:
+  pose_head: dense
+  no_dm: true
+  geo_pool: max
+  flip_canonical: true
+  dense_pixels: true
+  rgbd_pool: mean+max
+data:
+  crop_size: 96
+  shapes_per_category: 200
+  rgbd_per_batch: 12
+  lying_repeat: 4
+  augment: true
+  num_workers: 0
+  val_instances: 200
+augment:
+  color: false
+  depth_noise: false
+schedule:
+  stage1: 3000
+  stage2: 3000
+  stage3: 0
+  batch_size: 16
+  log_every: 50
+  val_every: 3000
+  checkpoint_every: 250
+optim:
+  lr: 0.0003
+  decay_every: 2200
+  stage3_lr_scale: 0.1
