@@ -194,6 +194,25 @@ def test_rgbd_pool_mean_plus_max_feeds_both_poolings_to_the_latent_heads():
         ModelConfig.tiny(rgbd_pool="sum")
 
 
+def test_rgbd_mean_plus_max_heads_start_on_the_mean_alone_and_learn_the_max():
+    net = tiny(rgbd_pool="mean+max")
+    N = net.cfg.latent_dim
+    head = net.rgbd_encoder.head
+    enc = net.rgbd_encoder.eval()
+    batch = batch_for(net)
+    args = (batch["rgb"], batch["choose"], batch["points"])
+    mu = enc(*args).mu
+    handle = head.register_forward_pre_hook(
+        lambda m, a: (torch.cat([a[0][:, :N], 50 * torch.randn_like(a[0][:, N:])], 1),)
+    )
+    torch.testing.assert_close(enc(*args).mu, mu)  # the max half has no say at first
+    handle.remove()
+    enc.train()
+    enc(*args).code.square().sum().backward()
+    for linear in (head.mu, head.logvar):
+        assert linear.weight.grad[:, N:].abs().sum() > 0  # but its weights are trained
+
+
 def test_set_stage_freezes_batchnorm_statistics_and_survives_train():
     net = tiny()
     net.set_stage(2)
