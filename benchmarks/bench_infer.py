@@ -29,6 +29,7 @@ from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.reader import NocsDataset
 from cass.inference import estimator as estimator_module
 from cass.inference.estimator import Estimator
+from cass.inference.pipeline import Pipeline
 from cass.inference.segmenters import BuiltinFrameSegmenter, GtSegmenter
 
 
@@ -82,13 +83,13 @@ def main() -> None:
         img = (rec.color, rec.depth, rec.intrinsics.K)
         t_seg = _ms(seg, rec)
         # the network alone; refine="auto" adds the ICP row's cost per refined object
-        alone = {"refine": "none", "table": "none", "box": "recon"}
-        t_est = _ms(est.predict, *img, detections=dets, **alone)
-        t_icp = _ms(est.predict, *img, detections=dets, **{**alone, "refine": "icp"})
-        t_table = _ms(est.predict, *img, detections=dets, **{**alone, "table": "level"})
-        t_box = _ms(est.predict, *img, detections=dets, **{**alone, "box": "grow"})
-        t_default = _ms(est.predict, *img, detections=dets, refine="none")
-        singles = [_ms(est.predict, *img, detections=[d], **alone) for d in dets]
+        alone = Pipeline.network()
+        t_est = _ms(est.predict, *img, detections=dets, pipeline=alone)
+        t_icp = _ms(est.predict, *img, detections=dets, pipeline=alone.replace(refine="icp"))
+        t_table = _ms(est.predict, *img, detections=dets, pipeline=alone.replace(table="level"))
+        t_box = _ms(est.predict, *img, detections=dets, pipeline=alone.replace(box="grow"))
+        t_default = _ms(est.predict, *img, detections=dets, pipeline=Pipeline(refine="none"))
+        singles = [_ms(est.predict, *img, detections=[d], pipeline=alone) for d in dets]
         if i < 2:
             ends_ms.clear()  # warm-up
             continue

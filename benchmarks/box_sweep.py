@@ -5,8 +5,8 @@
 
 For each distance in ``--near`` (metres; ``inf`` = every observed point) the split is run
 through the default pipeline (``refine="auto"``, joint score, table snap, ``box="grow"``)
-with :data:`~cass.inference.estimator.BOX_NEAR_M` and
-:data:`~cass.inference.estimator.BOX_PERCENTILE` set to the values asked, and once with
+with the estimator's :data:`~cass.inference.pipeline.BOX_NEAR_M` and
+:data:`~cass.inference.pipeline.BOX_PERCENTILE` set to the values asked, and once with
 ``box="recon"`` as the baseline. Results go to ``OUT/<setting>/results`` (resumable, as
 ``cass infer``); the mean row of each NOCS table is printed (APs only, no CD).
 """
@@ -23,6 +23,7 @@ import torch
 from cass.evaluation.evaluator import evaluate
 from cass.evaluation.io import load_results
 from cass.inference import estimator as estimator_module
+from cass.inference.pipeline import Pipeline
 from cass.inference.run_split import infer_split
 from cass.inference.segmenters import make_segmenter
 
@@ -52,7 +53,8 @@ def main() -> None:
             estimator_module.BOX_NEAR_M = near
             estimator_module.BOX_PERCENTILE = args.percentile
         folder = Path(args.out) / name
-        infer_split(est, args.data, args.split, segmenter, folder, box=box, progress=False)
+        steps = Pipeline(box=box)
+        infer_split(est, args.data, args.split, segmenter, folder, pipeline=steps, progress=False)
         # the box leaves the shape alone, so the slow CD/EMD is skipped
         frames = (replace(f, pred_clouds=None) for f in load_results(folder / "results"))
         mean = evaluate(frames).metrics["mean"]  # percent

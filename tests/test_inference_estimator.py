@@ -15,7 +15,7 @@ from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
 from cass.geometry.boxes import center_on_box
 from cass.geometry.projection import Intrinsics
-from cass.inference.estimator import Estimator, SkippedObjectWarning, parse_refine
+from cass.inference.estimator import Estimator, SkippedObjectWarning
 from cass.inference.images import read_depth, read_rgb
 from cass.inference.inputs import (
     DepthUnitWarning,
@@ -24,6 +24,7 @@ from cass.inference.inputs import (
     object_input,
     resolve_intrinsics,
 )
+from cass.inference.pipeline import Pipeline, parse_refine
 from cass.inference.records import Detection
 from cass.inference.segmenters import GtSegmenter, PrecomputedSegmenter, make_segmenter
 from cass.models import CassNet, ModelConfig
@@ -148,7 +149,11 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
     dets.insert(1, Detection(2, 0.4, empty))
     with pytest.warns(SkippedObjectWarning, match=r"detection 1 \(bowl.*skipped"):
         objects = est.predict(
-            record.color, record.depth, record.intrinsics, detections=dets, box="recon"
+            record.color,
+            record.depth,
+            record.intrinsics,
+            detections=dets,
+            pipeline=Pipeline(box="recon"),
         )
     assert len(objects) == len(dets) - 1
     for obj, det in zip(objects, [d for i, d in enumerate(dets) if i != 1], strict=True):
@@ -166,11 +171,17 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
     # alone or batched with the frame's other objects: the same network output up to float
     # rounding (the table plane, fitted around all the masks, may differ a little)
     args = (record.color, record.depth, record.intrinsics)
-    alone = est.predict(*args, detections=dets[:1], table="none")
-    batched = est.predict(*args, detections=[d for i, d in enumerate(dets) if i != 1], table="none")
+    alone = est.predict(*args, detections=dets[:1], pipeline=Pipeline(table="none"))
+    batched = est.predict(
+        *args, detections=[d for i, d in enumerate(dets) if i != 1], pipeline=Pipeline(table="none")
+    )
     np.testing.assert_allclose(alone[0].R, batched[0].R, atol=1e-5)
     refined = est.predict(
-        record.color, record.depth, record.intrinsics, detections=dets[:1], refine="icp-scale"
+        record.color,
+        record.depth,
+        record.intrinsics,
+        detections=dets[:1],
+        pipeline=Pipeline(refine="icp-scale"),
     )
     r, base = refined[0], again[0]
     if r.refined:  # ICP's scale is carried into the size and the reconstruction
@@ -216,14 +227,19 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
     first = classes[0]
     assert any(c != first for c in classes), "the test frame needs two categories"
     args = (record.color, record.depth, record.intrinsics)
-    objects = est.predict(*args, detections=dets, refine=f"icp-scale:{est.categories[first - 1]}")
+    objects = est.predict(
+        *args, detections=dets, pipeline=Pipeline(refine=f"icp-scale:{est.categories[first - 1]}")
+    )
     assert calls == [(first, True)] * classes.count(first)
     assert [o.refined for o in objects] == [c == first for c in classes]
     calls.clear()
-    est.predict(*args, detections=dets, refine="icp")
+    est.predict(*args, detections=dets, pipeline=Pipeline(refine="icp"))
     assert calls == [(c, False) for c in classes]
     # "auto", the default, is the model's own choice: none for a checkpoint of ours ...
-    assert est.auto_refine == "none" and est.resolve_refine("auto") == "none"
+    assert est.auto_refine == "none" and est.resolve().refine == "none"
+    assert est.resolve(Pipeline(refine="icp", box="recon")) == Pipeline("icp", box="recon")
+    with pytest.raises(InputError, match="unknown category 'plate'"):
+        est.resolve(Pipeline(refine="icp:plate"))  # the model's categories are checked
     calls.clear()
     est.predict(*args, detections=dets)
     assert calls == []
@@ -245,7 +261,7 @@ def test_estimator_refuses_bad_inputs_and_checkpoints(data, model, tmp_path):
     with pytest.raises(InputError, match="mask is 3x2"):
         est.predict(record.color, record.depth, "camera", [Detection(1, 1.0, np.ones((2, 3)))])
     with pytest.raises(InputError, match="refine"):
-        est.predict(record.color, record.depth, "camera", [det], refine="magic")
+        est.predict(record.color, record.depth, "camera", [det], pipeline=Pipeline(refine="magic"))
     with pytest.raises(InputError, match="detections or a segmenter"):
         est.predict(record.color, record.depth, "camera")
     other = tiny_checkpoint(tmp_path / "other.pt", ["bottle", "mug"])
@@ -404,7 +420,7 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert "holds 3 results, but they were made with refine 'none', this run has 'icp'" in err
     assert main([*again, "--score", "detection"]) == 2
     assert "score 'joint', this run has 'detection'" in capsys.readouterr().err
-    from cass.inference.estimator import PIPELINE_REVISION
+    from cass.inference.pipeline import PIPELINE_REVISION
 
     settings = json.loads((res / "settings.json").read_text())
     (res / "settings.json").write_text(json.dumps({**settings, "pipeline": 1}))  # older steps
@@ -487,7 +503,7 @@ def test_joint_score_is_the_detection_score_times_the_pose_confidence(data, tmp_
     ]
     args = (record.color, record.depth, record.intrinsics)
     joint = est.predict(*args, detections=dets)
-    alone = est.predict(*args, detections=dets, score="detection")
+    alone = est.predict(*args, detections=dets, pipeline=Pipeline(score="detection"))
     for j, a, det in zip(joint, alone, dets, strict=True):
         assert 0 < j.pose_confidence < 1 and j.pose_confidence == a.pose_confidence
         assert j.detection_score == a.detection_score == a.score == pytest.approx(det.score)
@@ -495,7 +511,7 @@ def test_joint_score_is_the_detection_score_times_the_pose_confidence(data, tmp_
         np.testing.assert_array_equal(j.R, a.R)  # the score changes nothing else
         assert j.to_json()["pose_confidence"] == pytest.approx(j.pose_confidence, abs=1e-6)
     with pytest.raises(InputError, match="score='best'"):
-        est.predict(*args, detections=dets, score="best")
+        est.predict(*args, detections=dets, pipeline=Pipeline(score="best"))
 
 
 def test_table_level_sets_objects_on_the_plane_and_none_leaves_them(data, model):
@@ -505,8 +521,8 @@ def test_table_level_sets_objects_on_the_plane_and_none_leaves_them(data, model)
     record = NocsDataset(data, "test")[0]
     dets = GtSegmenter()(record)
     args = (record.color, record.depth, record.intrinsics)
-    raw = est.predict(*args, detections=dets, table="none", box="recon")
-    snapped = est.predict(*args, detections=dets, table="level", box="recon")
+    raw = est.predict(*args, detections=dets, pipeline=Pipeline(table="none", box="recon"))
+    snapped = est.predict(*args, detections=dets, pipeline=Pipeline(table="level", box="recon"))
     plane = fit_table_plane(record.depth, record.intrinsics.K, [d.mask for d in dets], 0)
     assert plane is not None and any(o.rest for o in snapped)
     for r, s in zip(raw, snapped, strict=True):
@@ -521,7 +537,7 @@ def test_table_level_sets_objects_on_the_plane_and_none_leaves_them(data, model)
             np.testing.assert_array_equal(r.R, s.R)
         assert s.to_json()["rest"] == s.rest
     with pytest.raises(InputError, match="table='floor'"):
-        est.predict(*args, detections=dets, table="floor")
+        est.predict(*args, detections=dets, pipeline=Pipeline(table="floor"))
 
 
 def test_table_snap_checks_the_ends_of_lying_bottles_and_cans_only(data, model):
@@ -533,8 +549,8 @@ def test_table_snap_checks_the_ends_of_lying_bottles_and_cans_only(data, model):
     for record in NocsDataset(data, "test"):
         dets = GtSegmenter()(record)
         args = (record.color, record.depth, record.intrinsics)
-        level = est.predict(*args, detections=dets, table="level", box="recon")
-        snap = est.predict(*args, detections=dets, box="recon")  # table="snap" is the default
+        level = est.predict(*args, detections=dets, pipeline=Pipeline(table="level", box="recon"))
+        snap = est.predict(*args, detections=dets, pipeline=Pipeline(box="recon"))  # snap: default
         plane = fit_table_plane(record.depth, record.intrinsics.K, [d.mask for d in dets], 0)
         for lv, sn in zip(level, snap, strict=True):
             assert sn.rest == lv.rest and sn.to_json()["flipped"] == sn.flipped
@@ -554,13 +570,14 @@ def test_table_snap_checks_the_ends_of_lying_bottles_and_cans_only(data, model):
 def test_grown_boxes_hold_the_observed_points_and_keep_the_reconstruction_in_place(data, model):
     from scipy.spatial import cKDTree
 
-    from cass.inference.estimator import BOX_NEAR_M, BOX_PERCENTILE, ICP_POINTS, _observed_points
+    from cass.inference.estimator import ICP_POINTS, _observed_points
+    from cass.inference.pipeline import BOX_NEAR_M, BOX_PERCENTILE
 
     est = Estimator.from_checkpoint(model, device="cpu")
     record = NocsDataset(data, "test")[0]
     dets = GtSegmenter()(record)
     args = (record.color, record.depth, record.intrinsics)
-    recon_box = est.predict(*args, detections=dets, box="recon")
+    recon_box = est.predict(*args, detections=dets, pipeline=Pipeline(box="recon"))
     grown = est.predict(*args, detections=dets)  # box="grow" is the default
     assert any(g.grown for g in grown)
     for j, (r, g) in enumerate(zip(recon_box, grown, strict=True)):
@@ -576,11 +593,12 @@ def test_grown_boxes_hold_the_observed_points_and_keep_the_reconstruction_in_pla
                 assert np.all(side * np.percentile(local, q, axis=0) <= g.size / 2 + 1e-7)
         assert g.to_json()["grown"] == g.grown
     with pytest.raises(InputError, match="box='tight'"):
-        est.predict(*args, detections=dets, box="tight")
+        est.predict(*args, detections=dets, pipeline=Pipeline(box="tight"))
 
 
 def test_only_points_near_the_reconstruction_grow_the_box():
-    from cass.inference.estimator import BOX_NEAR_M, _grow_box
+    from cass.inference.estimator import _grow_box
+    from cass.inference.pipeline import BOX_NEAR_M
     from cass.inference.records import ObjectEstimate
 
     # a reconstruction filling the cube [-5 cm, 5 cm]^3, posed 1 m in front of the camera

@@ -40,7 +40,7 @@ def test_bundled_model_estimates_plausible_poses(frame):
     torch.set_num_threads(1)
     est = Estimator.from_checkpoint(device="cpu")
     assert est.categories == [c.name for c in CATEGORIES]
-    assert est.auto_refine == BUNDLED_REFINE == est.resolve_refine("auto")
+    assert est.auto_refine == BUNDLED_REFINE == est.resolve().refine
     objects = est.predict(frame.color, frame.depth, frame.intrinsics, GtSegmenter()(frame))
     assert len(objects) == len(frame.class_ids)
     T = frame.T_cam_obj

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from cass.inference.estimator import (
+from cass.inference.pipeline import (
     BOX_HELP,
     BOX_MODES,
     REFINE_HELP,
     SCORE_HELP,
     SCORE_MODES,
     TABLE_HELP,
+    TABLE_MODES,
+    Pipeline,
 )
-from cass.inference.table import TABLE_MODES
 
 
 def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
@@ -35,10 +36,11 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
 def add_pipeline_arguments(p) -> None:
     """``--refine``, ``--score``, ``--table`` and ``--box``: what the estimator does after the
     network."""
-    p.add_argument("--refine", default="auto", metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
-    p.add_argument("--score", default="joint", choices=SCORE_MODES, help=SCORE_HELP)
-    p.add_argument("--table", default="snap", choices=TABLE_MODES, help=TABLE_HELP)
-    p.add_argument("--box", default="grow", choices=BOX_MODES, help=BOX_HELP)
+    d = Pipeline()
+    p.add_argument("--refine", default=d.refine, metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
+    p.add_argument("--score", default=d.score, choices=SCORE_MODES, help=SCORE_HELP)
+    p.add_argument("--table", default=d.table, choices=TABLE_MODES, help=TABLE_HELP)
+    p.add_argument("--box", default=d.box, choices=BOX_MODES, help=BOX_HELP)
 
 
 def apply_threads(threads: int) -> None:

@@ -36,6 +36,7 @@ def run(args) -> int:
     apply_threads(args.threads)
     from cass.errors import InputError
     from cass.inference.demo import format_object_errors, run_demo
+    from cass.inference.pipeline import Pipeline
 
     if args.frames < 1:
         raise InputError(f"--frames {args.frames}: expected at least 1")
@@ -46,11 +47,8 @@ def run(args) -> int:
         args.seed,
         args.checkpoint,
         specs,
-        args.refine,
+        Pipeline.from_args(args),
         args.device,
-        score=args.score,
-        table=args.table,
-        box=args.box,
     )
     for name, run_ in runs.items():
         print(f"\n## segmenter: {name}\n")

@@ -43,6 +43,7 @@ def run(args) -> int:
 
     from cass.errors import InputError
     from cass.inference.estimator import Estimator
+    from cass.inference.pipeline import Pipeline
     from cass.inference.run_split import infer_split
     from cass.inference.segmenters import make_segmenter
 
@@ -56,10 +57,7 @@ def run(args) -> int:
         args.split,
         segmenter,
         args.out,
-        refine=args.refine,
-        score=args.score,
-        table=args.table,
-        box=args.box,
+        pipeline=Pipeline.from_args(args),
         limit=args.limit,
         overlays=args.overlays,
     )

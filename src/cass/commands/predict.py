@@ -72,6 +72,7 @@ def run(args) -> int:
     from cass.inference.estimator import Estimator
     from cass.inference.images import read_depth, read_rgb
     from cass.inference.inputs import check_frame, resolve_intrinsics
+    from cass.inference.pipeline import Pipeline
     from cass.viz import write_rgb_png
 
     rgb = read_rgb(args.rgb)
@@ -79,16 +80,14 @@ def run(args) -> int:
     rgb, depth = check_frame(rgb, depth, (f"--rgb {args.rgb}", f"--depth {args.depth}"))
     intr = resolve_intrinsics(args.intrinsics, depth.shape[1], depth.shape[0])
     estimator = Estimator.from_checkpoint(args.checkpoint, device=args.device)
+    pipeline = estimator.resolve(Pipeline.from_args(args))
     detections = _detections(args.segmenter, rgb, depth, str(estimator.device))
     objects = estimator.predict(
         rgb,
         depth,
         intr,
         detections=detections,
-        refine=args.refine,
-        score=args.score,
-        table=args.table,
-        box=args.box,
+        pipeline=pipeline,
         depth_name=f"--depth {args.depth} (scale {args.depth_scale:g})",
     )
     out = Path(args.out)
@@ -102,10 +101,7 @@ def run(args) -> int:
             "depth": str(args.depth),
             "checkpoint": estimator.source,
             "segmenter": args.segmenter,
-            "refine": estimator.resolve_refine(args.refine),
-            "score": args.score,
-            "table": args.table,
-            "box": args.box,
+            **pipeline.settings(),
         },
     )
     outputs.write_json(out / "detections.json", report)

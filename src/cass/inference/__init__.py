@@ -15,6 +15,7 @@ import importlib
 
 _EXPORTS = {
     "Estimator": "cass.inference.estimator",
+    "Pipeline": "cass.inference.pipeline",
     "Detection": "cass.inference.records",
     "ObjectEstimate": "cass.inference.records",
     "read_rgb": "cass.inference.images",

@@ -13,6 +13,7 @@ import numpy as np
 
 from cass.evaluation.io import load_results
 from cass.evaluation.object_errors import object_errors
+from cass.inference.pipeline import Pipeline
 
 __all__ = ["run_demo", "format_object_errors", "write_sheet"]
 
@@ -55,16 +56,12 @@ def run_demo(
     seed: int = 2026,
     checkpoint: str | None = None,
     segmenters: tuple[str, ...] = ("builtin", "gt"),
-    refine: str = "auto",
+    pipeline: Pipeline | None = None,
     device: str = "auto",
     progress: bool = True,
-    score: str = "joint",
-    table: str = "snap",
-    box: str = "grow",
 ) -> dict:
-    """Generate ``frames`` test frames and run the model on them with each segmenter
-    (``refine``, ``score``, ``table`` and ``box`` as for
-    :func:`~cass.inference.run_split.infer_split`).
+    """Generate ``frames`` test frames and run the model on them with each segmenter and
+    ``pipeline`` (default :class:`~cass.inference.pipeline.Pipeline()`).
 
     Returns:
         ``{segmenter: {"report": EvaluationReport, "objects": [(frame, rows)],
@@ -94,10 +91,7 @@ def run_demo(
             "test",
             make_segmenter(spec, str(estimator.device)),
             folder,
-            refine=refine,
-            score=score,
-            table=table,
-            box=box,
+            pipeline=pipeline,
             overlays=frames,
             progress=progress,
             restart=True,  # the demo's own folder: results of other settings are replaced

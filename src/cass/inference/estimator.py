@@ -31,115 +31,16 @@ from cass.inference.inputs import (
     object_input,
     resolve_intrinsics,
 )
+from cass.inference.pipeline import BOX_NEAR_M, BOX_PERCENTILE, Pipeline, parse_refine
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
 from cass.inference.table import (
-    TABLE_MODES,
     choose_end,
     fit_table_plane,
     rest_on_table,
     touches,
 )
 
-__all__ = [
-    "Estimator",
-    "REFINE_MODES",
-    "REFINE_HELP",
-    "SCORE_MODES",
-    "SCORE_HELP",
-    "TABLE_HELP",
-    "BOX_HELP",
-    "BOX_MODES",
-    "PIPELINE_REVISION",
-    "check_modes",
-    "SkippedObjectWarning",
-    "parse_refine",
-]
-
-REFINE_MODES = ("none", "icp", "icp-scale")
-REFINE_HELP = (
-    "ICP refinement against the observed points: 'icp' (rotation and translation) or "
-    "'icp-scale' (also scale), for every object or, as 'icp:laptop,bottle', for those "
-    "categories only; 'none'; default 'auto': the model's validated choice (icp:laptop "
-    "for the bundled model, none for others)"
-)
-
-SCORE_MODES = ("joint", "detection")
-SCORE_HELP = (
-    "what each object's score is: 'joint' (default), the detection score times the pose "
-    "head's confidence, which ranks good poses first; 'detection', the segmenter's score "
-    "alone, as the CASS paper's evaluation ranks"
-)
-
-TABLE_HELP = (
-    "'snap' (default): find the table plane in the depth around the objects and turn each "
-    "object that rests on it by the least that makes it stand (or lie) exactly on it, "
-    "keeping the network's yaw; a lying bottle or can is also turned end over end when "
-    "ICP fits its reconstruction to the depth better that way; 'level': the same without "
-    "the end-over-end check; 'none': the network's rotation as it is"
-)
-
-
-BOX_MODES = ("grow", "recon")
-# Chosen on 300 val frames among 1 / 2 / 5 % and 1 / 2 / 4 / 6 cm (README, "Measured").
-BOX_PERCENTILE = 1.0  # the observed points' extent, robust to stray pixels at mask edges
-BOX_NEAR_M = 0.04  # only points this close to the reconstruction grow the box: a mask that
-# leaks onto the background or a neighbour must not
-
-BOX_HELP = (
-    "'grow' (default): the box of the reconstruction, grown along each object axis to hold "
-    f"the observed depth points within {BOX_NEAR_M * 100:g} cm of the reconstruction "
-    f"(between their percentiles {BOX_PERCENTILE:g} and {100 - BOX_PERCENTILE:g}); 'recon': the "
-    "reconstruction's box alone, as in the CASS paper"
-)
-
-
-def check_modes(score: str, table: str, box: str = "grow") -> None:
-    """Raise :class:`InputError` naming a ``score``, ``table`` or ``box`` mode that does not
-    exist."""
-    for name, value, allowed in (
-        ("score", score, SCORE_MODES),
-        ("table", table, TABLE_MODES),
-        ("box", box, BOX_MODES),
-    ):
-        if value not in allowed:
-            raise InputError(f"{name}={value!r}: expected one of {list(allowed)}")
-
-
-def parse_refine(spec: str, categories: Sequence[str]) -> tuple[str, frozenset[int] | None]:
-    """Split a refinement spec ``MODE`` or ``MODE:cat1,cat2`` into the mode and class ids.
-
-    Args:
-        spec: ``none``, ``icp`` or ``icp-scale``, optionally followed by ``:`` and a
-            comma-separated list of category names.
-        categories: the model's category names (class id ``i + 1`` for ``categories[i]``).
-
-    Returns:
-        ``(mode, class_ids)``; ``class_ids`` is ``None`` when every object is refined.
-
-    Raises:
-        InputError: on an unknown mode or category, or an empty list.
-    """
-    mode, sep, names = str(spec).partition(":")
-    if mode not in REFINE_MODES:
-        raise InputError(f"refine {spec!r}: expected one of {list(REFINE_MODES)}[:categories]")
-    if not sep:
-        return mode, None
-    wanted = [n.strip() for n in names.split(",") if n.strip()]
-    if mode == "none" or not wanted:
-        raise InputError(f"refine {spec!r}: give 'icp:cat1,cat2' (a mode and categories)")
-    unknown = [n for n in wanted if n not in categories]
-    if unknown:
-        raise InputError(
-            f"refine {spec!r}: unknown category {unknown[0]!r}; the model's are "
-            f"{', '.join(categories)}"
-        )
-    return mode, frozenset(categories.index(n) + 1 for n in wanted)
-
-
-# Raised whenever the same options start to give other results, so that `cass infer` does
-# not mix results made before with new ones (2: table="snap" checks lying objects' ends;
-# 3: ICP keeps the translation along the direction it hardly constrains, ICP_LOCK_WEAK).
-PIPELINE_REVISION = 3
+__all__ = ["Estimator", "SkippedObjectWarning"]
 
 KEYS = ("rgb", "choose", "points", "class_id")
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
@@ -190,18 +91,18 @@ class Estimator:
         parse_refine(auto_refine, self.categories)
         self.auto_refine = auto_refine  # what refine="auto" means for this model
 
-    def resolve_refine(self, refine: str) -> str:
-        """The refinement spec ``refine`` stands for: ``"auto"`` -> :attr:`auto_refine`.
+    def resolve(self, pipeline: Pipeline | None = None) -> Pipeline:
+        """``pipeline`` (default :class:`Pipeline()`) with ``refine="auto"`` replaced by
+        :attr:`auto_refine`: the steps that will really run on this model.
 
         Raises:
-            InputError: on a spec :func:`parse_refine` refuses.
+            InputError: on a refinement naming a category the model does not have.
         """
-        return self._refine_plan(refine)[0]
-
-    def _refine_plan(self, refine: str) -> tuple[str, str, frozenset[int] | None]:
-        """``(spec, mode, class_ids)`` of ``refine`` (see :func:`parse_refine`)."""
-        spec = self.auto_refine if refine == "auto" else refine
-        return (spec, *parse_refine(spec, self.categories))
+        pipeline = Pipeline() if pipeline is None else pipeline
+        if pipeline.refine == "auto":
+            pipeline = pipeline.replace(refine=self.auto_refine)
+        parse_refine(pipeline.refine, self.categories)
+        return pipeline
 
     @classmethod
     def from_checkpoint(
@@ -265,12 +166,9 @@ class Estimator:
         intrinsics,
         detections: Sequence[Detection] | None = None,
         segmenter: Callable[[np.ndarray, np.ndarray], list[Detection]] | None = None,
-        refine: str = "auto",
+        pipeline: Pipeline | None = None,
         seed: int = 0,
         depth_name: str = "depth",
-        score: str = "joint",
-        table: str = "snap",
-        box: str = "grow",
     ) -> list[ObjectEstimate]:
         """Estimate every detected object of one frame.
 
@@ -282,25 +180,23 @@ class Estimator:
             detections: the objects' masks and classes; or give ``segmenter``.
             segmenter: ``(rgb, depth) -> detections``, e.g. a
                 :class:`cass.segmentation.BuiltinSegmenter`.
-            refine: ``"none"``, ``"icp"`` (rotation and translation) or ``"icp-scale"``,
-                optionally for some categories only: ``"icp:laptop,bottle"``
-                (:func:`parse_refine`); ``"auto"`` (default): :attr:`auto_refine`.
+            pipeline: the steps after the network (default :class:`Pipeline()`, the
+                validated ones): ``refine``: ICP against the observed points, for all
+                objects or some categories (``"auto"``: :attr:`auto_refine`); ``score``:
+                ``"joint"``, each object's :attr:`ObjectEstimate.score` is its detection
+                score times the pose head's confidence, or ``"detection"``; ``table``:
+                ``"snap"``, objects resting on the table plane found around them are set
+                exactly upright or on their side (:mod:`cass.inference.table`;
+                :attr:`ObjectEstimate.rest`) and a lying bottle or can is laid on whichever
+                end fits the observed points better after ICP
+                (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`),
+                ``"level"`` the rest pose only, ``"none"`` no change; ``box``: ``"grow"``,
+                after the steps above the reconstruction's box is grown along each object
+                axis to hold the observed depth points within :data:`BOX_NEAR_M` of the
+                reconstruction (:func:`~cass.geometry.boxes.grow_box_to_points`; the
+                reconstruction keeps its place in the camera frame), or ``"recon"``.
             seed: seeds the choice of observed points (results are deterministic).
             depth_name: how warnings name the depth (e.g. its file).
-            score: ``"joint"`` (default): each object's :attr:`ObjectEstimate.score` is its
-                detection score times the pose head's confidence; ``"detection"``: the
-                detection score alone (:data:`SCORE_HELP`).
-            table: ``"snap"`` (default): objects resting on the table plane found around
-                them are set exactly upright or on their side (:mod:`cass.inference.table`;
-                :attr:`ObjectEstimate.rest` says which), and a lying bottle or can is laid
-                on whichever end fits the observed points better after ICP
-                (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`);
-                ``"level"``: the rest pose only; ``"none"``: no change.
-            box: ``"grow"`` (default): after the steps above, the reconstruction's box is
-                grown along each object axis to hold the observed depth points within
-                :data:`BOX_NEAR_M` of the reconstruction
-                (:func:`~cass.geometry.boxes.grow_box_to_points`; the reconstruction keeps
-                its place in the camera frame); ``"recon"``: the reconstruction's box.
 
         Returns:
             One :class:`ObjectEstimate` per usable detection, in the detections' order.
@@ -310,8 +206,9 @@ class Estimator:
         rgb, depth = check_frame(rgb, depth)
         H, W = depth.shape
         intr = resolve_intrinsics(intrinsics, W, H)
-        _, mode, refined_ids = self._refine_plan(refine)
-        check_modes(score, table, box)
+        steps = self.resolve(pipeline)
+        mode, refined_ids = parse_refine(steps.refine, self.categories)
+        score, table, box = steps.score, steps.table, steps.box
         check_depth_units(depth, depth_name)
         if detections is None:
             if segmenter is None:

@@ -4,7 +4,7 @@ The pickles hold the frame's ground truth (``gt_*``, with ``gt_clouds`` when the
 clouds are available) next to the predictions (``pred_*`` and ``pred_clouds``), so that
 ``cass evaluate`` scores the folder directly. Interrupted runs resume: a frame whose
 pickle exists (pickles are written atomically) is not redone, as long as ``settings.json``
-says the folder's results were made with the same data, segmenter, refinement and
+says the folder's results were made with the same data, segmenter, pipeline and
 checkpoint; results made otherwise are refused, never mixed in.
 """
 
@@ -22,6 +22,7 @@ from cass.atomic import atomic_write_text
 from cass.datasets.model_points import ModelPointSource
 from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
+from cass.inference.pipeline import PIPELINE_REVISION, Pipeline
 
 __all__ = ["infer_split", "result_name"]
 
@@ -88,10 +89,7 @@ def infer_split(
     segmenter,
     out_dir: str | Path,
     *,
-    refine: str = "auto",
-    score: str = "joint",
-    table: str = "snap",
-    box: str = "grow",
+    pipeline: Pipeline | None = None,
     limit: int | None = None,
     overlays: int = 0,
     progress: bool = True,
@@ -104,20 +102,13 @@ def infer_split(
         root, split: the dataset (see :class:`~cass.datasets.reader.NocsDataset`).
         segmenter: a frame segmenter (:func:`~cass.inference.segmenters.make_segmenter`).
         out_dir: where ``results/*.pkl``, ``overlays/*.png`` and ``summary.json`` go.
-        refine: ``auto`` (the estimator's ``auto_refine``), ``none``, ``icp`` or
-            ``icp-scale``, optionally ``:cat1,cat2``
-            (:func:`~cass.inference.estimator.parse_refine`).
-        score: ``joint`` (detection score times pose confidence) or ``detection``: what
-            ``pred_scores`` holds (see :meth:`~cass.inference.estimator.Estimator.predict`).
-        table: ``snap`` (objects resting on the table plane stand or lie exactly on it) or
-            ``none`` (see :mod:`cass.inference.table`).
-        box: ``grow`` (the reconstruction's box grown to hold the observed points) or
-            ``recon`` (the reconstruction's box alone; see
-            :meth:`~cass.inference.estimator.Estimator.predict`).
+        pipeline: the steps after the network (default :class:`Pipeline()`; see
+            :meth:`~cass.inference.estimator.Estimator.predict`). ``refine="auto"`` is
+            recorded as what it stands for (:meth:`~cass.inference.estimator.Estimator.resolve`).
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
         restart: when ``out_dir`` holds results made with other settings (data, split,
-            segmenter, refinement, score, table, box, pipeline revision, checkpoint), delete
+            segmenter, pipeline, pipeline revision, checkpoint), delete
             them and start over; otherwise that is an error. Results made with the same
             settings are always reused.
 
@@ -127,12 +118,10 @@ def infer_split(
     from tqdm import tqdm
 
     from cass.evaluation.io import save_result
-    from cass.inference.estimator import PIPELINE_REVISION, check_modes
     from cass.inference.outputs import draw_overlay, nocs_result
     from cass.viz import write_rgb_png
 
-    refine = estimator.resolve_refine(refine)  # a bad spec fails before any frame is read
-    check_modes(score, table, box)
+    pipeline = estimator.resolve(pipeline)  # a bad spec fails before any frame is read
     dataset = NocsDataset(root, split)
     if len(dataset) == 0:
         raise InputError(f"{root}/{split}: no complete frames")
@@ -143,10 +132,7 @@ def infer_split(
         "split": split,
         "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
         "segmenter_source": getattr(segmenter, "source", None),
-        "refine": refine,
-        "score": score,
-        "table": table,
-        "box": box,
+        **pipeline.settings(),
         "pipeline": PIPELINE_REVISION,
         "checkpoint": estimator.source,
         "checkpoint_sha256": _sha256(estimator.source),
@@ -174,10 +160,7 @@ def infer_split(
             record.depth,
             record.intrinsics,
             detections=detections,
-            refine=refine,
-            score=score,
-            table=table,
-            box=box,
+            pipeline=pipeline,
         )
         t2 = time.perf_counter()
         seg_ms.append((t1 - t0) * 1e3)
@@ -196,10 +179,7 @@ def infer_split(
         "data": str(root),
         "split": split,
         "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
-        "refine": refine,
-        "score": score,
-        "table": table,
-        "box": box,
+        **pipeline.settings(),
         "checkpoint": estimator.source,
         "frames": n,
         "frames_run": len(seg_ms),
