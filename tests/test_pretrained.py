@@ -48,3 +48,15 @@ def test_bundled_model_estimates_plausible_poses(frame):
         assert np.isfinite(obj.R).all() and np.isfinite(obj.recon).all()
         assert np.all((obj.size > 0.01) & (obj.size < 0.8))
         assert np.linalg.norm(obj.t - gt_t) < 0.1  # within 10 cm of the truth
+
+
+def test_cpu_dense_config_trains_the_bundled_models_architecture():
+    from pathlib import Path
+
+    from cass.training.checkpoint import load_checkpoint
+    from cass.training.config import load_config
+    from cass.training.trainer import build_model
+
+    config = Path(__file__).parents[1] / "configs" / "cpu_dense.yaml"
+    _, model_config = build_model(load_config(config, ["data.root=unused"]))
+    assert model_config == load_checkpoint(model_path())["model_config"]
