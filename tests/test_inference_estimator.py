@@ -540,8 +540,9 @@ def test_table_level_sets_objects_on_the_plane_and_none_leaves_them(data, model)
         est.predict(*args, detections=dets, pipeline=Pipeline(table="floor"))
 
 
-def test_table_snap_checks_the_ends_of_lying_bottles_and_cans_only(data, model):
+def test_table_snap_changes_lying_bottles_and_cans_and_standing_mugs_only(data, model):
     from cass.categories import by_id
+    from cass.inference.handle import HANDLE_MAX_TURN_DEG
     from cass.inference.table import fit_table_plane
 
     est = Estimator.from_checkpoint(model, device="cpu")
@@ -554,12 +555,19 @@ def test_table_snap_checks_the_ends_of_lying_bottles_and_cans_only(data, model):
         plane = fit_table_plane(record.depth, record.intrinsics.K, [d.mask for d in dets], 0)
         for lv, sn in zip(level, snap, strict=True):
             assert sn.rest == lv.rest and sn.to_json()["flipped"] == sn.flipped
+            assert sn.to_json()["handle_turned"] == sn.handle_turned
             if sn.rest == "lying" and by_id(sn.class_id).symmetry == "y":
                 checked += 1  # still lying on the plane; the box moved by what ICP moved it
                 assert sn.R[:, 1] @ plane.normal == pytest.approx(0, abs=1e-6)
                 assert np.linalg.norm(sn.t - lv.t) < 0.05
                 if not sn.flipped:  # the same end: ICP turned it by a little
                     assert sn.R[:, 1] @ lv.R[:, 1] > 0.9
+            elif sn.handle_turned:  # a standing mug turned about its own axis, by a little
+                assert sn.category == "mug" and sn.rest == "standing"
+                np.testing.assert_allclose(sn.R[:, 1], lv.R[:, 1], atol=1e-9)
+                turn = np.degrees(np.arccos(np.clip(sn.R[:, 0] @ lv.R[:, 0], -1, 1)))
+                assert turn <= HANDLE_MAX_TURN_DEG + 1e-6
+                assert np.linalg.norm(sn.t - lv.t) < 0.05
             else:
                 assert not sn.flipped
                 np.testing.assert_array_equal(sn.R, lv.R)

@@ -37,6 +37,7 @@ __all__ = [
     "BG_ID",
     "by_id",
     "by_name",
+    "has_handle",
     "is_symmetric",
     "resolve",
 ]
@@ -106,6 +107,11 @@ def resolve(names: str | list[str] | tuple[str, ...] | None) -> tuple[Category, 
     if not names:
         raise InputError("empty category list; expected names from " + ", ".join(NAMES))
     return tuple(by_name(n) for n in names)
+
+
+def has_handle(class_id: int) -> bool:
+    """Whether the class has a handle on its +x side that breaks its symmetry (mugs)."""
+    return by_id(class_id).symmetry == "y_if_handle_hidden"
 
 
 def is_symmetric(class_id: int, handle_visible: bool = True) -> bool:

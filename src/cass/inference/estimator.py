@@ -6,8 +6,8 @@ of the frame in one batch; centre each reconstruction on its box (the box is the
 reconstruction's axis-aligned extent, paper 3.3, and the pose is moved to the box centre
 so that NOCS-style ``[R|t]`` with ``+-size/2`` describes the box); then, each optional:
 refine with ICP against the observed points, stand objects exactly on the table plane (and
-lay a lying bottle or can on the end its depth shows), and grow each box to hold the
-object's observed points.
+lay a lying bottle or can on the end its depth shows, and turn a standing mug to face the
+handle its depth shows), and grow each box to hold the object's observed points.
 """
 
 from __future__ import annotations
@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cass.categories import is_symmetric, resolve
+from cass.categories import has_handle, is_symmetric, resolve
 from cass.datasets.item import InputSpec
 from cass.datasets.window import depth_to_mm
 from cass.errors import InputError
 from cass.geometry.boxes import center_on_box, grow_box_to_points
 from cass.geometry.projection import backproject
+from cass.inference.handle import face_handle
 from cass.inference.inputs import (
     check_depth_units,
     check_frame,
@@ -189,8 +190,11 @@ class Estimator:
                 exactly upright or on their side (:mod:`cass.inference.table`;
                 :attr:`ObjectEstimate.rest`) and a lying bottle or can is laid on whichever
                 end fits the observed points better after ICP
-                (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`),
-                ``"level"`` the rest pose only, ``"none"`` no change; ``box``: ``"grow"``,
+                (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`)
+                and a standing mug is turned about its axis to face the handle seen in
+                its depth (:func:`~cass.inference.handle.face_handle`;
+                :attr:`ObjectEstimate.handle_turned`), ``"level"`` the rest pose only,
+                ``"none"`` no change; ``box``: ``"grow"``,
                 after the steps above the reconstruction's box is grown along each object
                 axis to hold the observed depth points within :data:`BOX_NEAR_M` of the
                 reconstruction (:func:`~cass.geometry.boxes.grow_box_to_points`; the
@@ -248,6 +252,8 @@ class Estimator:
                 # bottles and cans (a mug's handle is taken as seen: its ends do not fit apart)
                 if table == "snap" and obj.rest == "lying" and is_symmetric(obj.class_id):
                     obj.R, obj.t, obj.flipped = choose_end(obj.recon, obj.R, obj.t, observed, plane)
+                if table == "snap" and obj.rest == "standing" and has_handle(obj.class_id):
+                    obj.R, obj.t, obj.handle_turned = face_handle(obj.recon, obj.R, obj.t, observed)
             if box == "grow":
                 _grow_box(obj, observed)
             objects.append(obj)

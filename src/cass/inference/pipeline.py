@@ -37,8 +37,9 @@ __all__ = [
 
 # Raised whenever the same options start to give other results, so that `cass infer` does
 # not mix results made before with new ones (2: table="snap" checks lying objects' ends;
-# 3: ICP keeps the translation along the direction it hardly constrains, ICP_LOCK_WEAK).
-PIPELINE_REVISION = 3
+# 3: ICP keeps the translation along the direction it hardly constrains, ICP_LOCK_WEAK;
+# 4: table="snap" turns a standing mug to face the handle its depth shows).
+PIPELINE_REVISION = 4
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (
@@ -59,8 +60,9 @@ TABLE_HELP = (
     "'snap' (default): find the table plane in the depth around the objects and turn each "
     "object that rests on it by the least that makes it stand (or lie) exactly on it, "
     "keeping the network's yaw; a lying bottle or can is also turned end over end when "
-    "ICP fits its reconstruction to the depth better that way; 'level': the same without "
-    "the end-over-end check; 'none': the network's rotation as it is"
+    "ICP fits its reconstruction to the depth better that way, and a standing mug about "
+    "its axis to face the handle its depth shows; 'level': the rest pose alone; 'none': "
+    "the network's rotation as it is"
 )
 
 BOX_MODES = ("grow", "recon")

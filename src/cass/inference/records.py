@@ -79,6 +79,8 @@ class ObjectEstimate:
             (``Estimator.predict``'s ``box="grow"``).
         flipped: whether a lying object was turned end over end to fit its observed points
             (``Estimator.predict``'s ``table="snap"``).
+        handle_turned: whether a standing mug was turned about its axis to face the handle
+            seen in its observed points (``table="snap"``; :mod:`cass.inference.handle`).
     """
 
     class_id: int
@@ -96,6 +98,7 @@ class ObjectEstimate:
     rest: str | None = None
     grown: bool = False
     flipped: bool = False
+    handle_turned: bool = False
 
     @property
     def category(self) -> str:
@@ -146,4 +149,5 @@ class ObjectEstimate:
             "scale": round(float(self.scale), 6),
             "grown": bool(self.grown),
             "flipped": bool(self.flipped),
+            "handle_turned": bool(self.handle_turned),
         }

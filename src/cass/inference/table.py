@@ -19,8 +19,9 @@ that the network tells apart badly, end over end (it is trained to put the end t
 the camera first, right for a can's look-alike ends, a coin toss for a bottle's neck):
 :func:`choose_end` tries both (the second is a half turn about the normal through the box
 centre), refines each with ICP against the observed points and keeps the one whose
-reconstruction fits them better. ``table="snap"`` does this; ``table="level"`` only sets
-the rest pose exact.
+reconstruction fits them better. ``table="snap"`` does this, and also turns a standing mug
+to face the handle its depth shows (:func:`cass.inference.handle.face_handle`);
+``table="level"`` only sets the rest pose exact.
 """
 
 from __future__ import annotations
