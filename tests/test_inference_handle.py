@@ -84,6 +84,12 @@ def test_face_handle_leaves_a_mug_alone_without_a_believable_handle():
     far = axis_angle_to_matrix(up * np.radians(HANDLE_MAX_TURN_DEG + 20.0)) @ R_true
     R, t, turned = face_handle(recon, far, t_true, observed)
     assert not turned and np.array_equal(R, far)
+    # a mask that leaks onto the table beside the mug: points beyond the circle, but low
+    rng = np.random.default_rng(2)
+    side = np.c_[rng.uniform(0.06, 0.08, 60), np.full(60, -0.05), rng.uniform(-0.01, 0.01, 60)]
+    leak = side @ R_net.T + t_true
+    R, t, turned = face_handle(recon, R_net, t_true, np.r_[no_handle, leak])
+    assert not turned
     # too few points to tell
     R, t, turned = face_handle(recon, R_net, t_true, observed[:10])
     assert not turned

@@ -1,26 +1,30 @@
 """A standing mug's yaw from its handle in the depth points.
 
-The network's yaw of a mug is its weakest rotation (median 6.5 degrees on 89 standing val
-mugs with the handle in view, 44% within 5). But the depth shows the handle directly: seen
-along the mug's axis, the body's points lie on a circle and the handle's stick out of it.
-:func:`face_handle` fits that circle to the observed points, takes the points beyond it as
-the handle and turns the mug about its own axis until its +x axis (the handle's side in
-the NOCS frame) points at them. Within 5 degrees for 84% of those val mugs
-(README, "Measured").
+The network's yaw of a mug is its weakest rotation: on the 89 standing val300 mugs with the
+handle in view, a median error of 6.5 degrees, 44% within 5 (a throw-away script; README,
+"Measured"). But the depth shows the handle directly: seen along the mug's axis, the
+body's points lie on a circle and the handle's stick out of it. :func:`face_handle` fits
+that circle to the observed points, takes the points a little beyond it, at the handle's
+height and near the reconstruction, as the handle, and turns the mug about its own axis
+until its +x axis (the handle's side in the NOCS frame) points at them.
 
-A turn is made only when it is believable: enough points beyond the circle, pointing one
-way, and within :data:`HANDLE_MAX_TURN_DEG` of the network's yaw, so a mug whose handle is
-hidden keeps the network's guess.
+A turn is made only when it is believable: enough handle points, pointing one way, and
+within :data:`HANDLE_MAX_TURN_DEG` of the network's yaw, so a mug whose handle is hidden
+keeps the network's guess.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from cass.geometry.rotations import axis_angle_to_matrix
 
 __all__ = [
     "HANDLE_MARGIN_M",
+    "HANDLE_REACH_M",
+    "HANDLE_NEAR_M",
+    "HANDLE_HEIGHTS",
     "HANDLE_MIN_POINTS",
     "HANDLE_MIN_CONCENTRATION",
     "HANDLE_MAX_TURN_DEG",
@@ -28,8 +32,13 @@ __all__ = [
     "face_handle",
 ]
 
-# Chosen on 300 val frames among 5 / 8 / 12 mm (README, "Measured").
-HANDLE_MARGIN_M = 0.012  # a handle point lies this far outside the body's circle, at least
+# Chosen on 300 val frames among 5 / 8 / 12 / 16 mm (README, "Measured").
+HANDLE_MARGIN_M = 0.012  # a handle point lies this far outside the body's circle, at least,
+HANDLE_REACH_M = 0.05  # and this far at most,
+HANDLE_NEAR_M = 0.03  # within this distance of the posed reconstruction,
+HANDLE_HEIGHTS = (0.15, 0.95)  # and between these fractions of its height: a mask that
+# leaks onto the table (or a neighbour) must not make a handle; these three tests took the
+# builtin segmenter's val mugs from 22% to 51% within 5 degrees and 5 cm (28% untouched)
 HANDLE_MIN_POINTS = 8  # fewer points beyond the circle: no handle seen
 HANDLE_MIN_CONCENTRATION = 0.8  # length of the mean unit direction of the handle points
 HANDLE_MAX_TURN_DEG = 45.0  # a larger turn is more likely a false handle than a wrong yaw
@@ -109,7 +118,7 @@ def face_handle(
         reconstruction's body axis, or ``(R, t, False)`` when no believable handle shows.
     """
     R, t = np.asarray(R, np.float64), np.asarray(t, np.float64)
-    observed = np.asarray(observed, np.float64)
+    recon, observed = np.asarray(recon, np.float64), np.asarray(observed, np.float64)
     if len(observed) < 3 * HANDLE_MIN_POINTS:
         return R, t, False
     up = R[:, 1]
@@ -118,7 +127,17 @@ def face_handle(
     centre, radius = fit_circle(xy)
     out = xy - centre
     dist = np.linalg.norm(out, axis=1)
-    handle = dist > radius + HANDLE_MARGIN_M
+    height = (observed - t) @ up  # along the object's y axis
+    bottom, top = float(recon[:, 1].min()), float(recon[:, 1].max())
+    low, high = (bottom + f * (top - bottom) for f in HANDLE_HEIGHTS)
+    near = cKDTree(recon @ R.T + t).query(observed)[0] <= HANDLE_NEAR_M
+    handle = (
+        (dist > radius + HANDLE_MARGIN_M)
+        & (dist < radius + HANDLE_REACH_M)
+        & (height > low)
+        & (height < high)
+        & near
+    )
     if handle.sum() < HANDLE_MIN_POINTS:
         return R, t, False
     mean = (out[handle] / dist[handle, None]).mean(0)
