@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cass.geometry.rotations import axis_angle_to_matrix
-from cass.inference.handle import HANDLE_MAX_TURN_DEG, face_handle, fit_circle
+from cass.inference.handle import HANDLE_MAX_TURN_DEG, _circumcircles, face_handle, fit_circle
 
 AXIS_X = -0.015  # the body's axis in the object frame: the box reaches further on the +x side
 RADIUS = 0.04
@@ -44,6 +44,16 @@ def _scene(handle_yaw_deg: float):
     cam = recon @ R.T + t
     seen = np.einsum("ij,ij->i", normals @ R.T, -cam) > 0  # faces the camera at the origin
     return recon, R, t, cam[seen], cam[seen & ~is_handle]
+
+
+def test_circumcircles_hand_cases():
+    triples = np.array(
+        [[[1, 0], [0, 1], [-1, 0]], [[2, 3], [4, 3], [2, 5]], [[0, 0], [1, 1], [2, 2]]]
+    )
+    centres, radii = _circumcircles(triples.astype(float))
+    np.testing.assert_allclose(centres[:2], [[0, 0], [3, 4]], atol=1e-12)
+    np.testing.assert_allclose(radii[:2], [1, np.sqrt(2)], atol=1e-12)
+    assert not np.isfinite(radii[2])  # collinear: no circle
 
 
 def test_fit_circle_is_exact_on_an_arc_and_ignores_points_off_it():

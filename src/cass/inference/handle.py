@@ -52,6 +52,23 @@ def _circle_lsq(xy: np.ndarray) -> tuple[np.ndarray, float]:
     return centre, float(np.sqrt(max(sol[2] + centre @ centre, 0.0)))
 
 
+def _circumcircles(triples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres ``(K, 2)`` and radii ``(K,)`` of the circles through ``(K, 3, 2)`` point
+    triples; NaN or infinite where a triple is collinear."""
+    a, b, c = triples[:, 0], triples[:, 1], triples[:, 2]
+    d = 2 * (
+        a[:, 0] * (b[:, 1] - c[:, 1])
+        + b[:, 0] * (c[:, 1] - a[:, 1])
+        + c[:, 0] * (a[:, 1] - b[:, 1])
+    )
+    sa, sb, sc = (a**2).sum(1), (b**2).sum(1), (c**2).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (sa * (b[:, 1] - c[:, 1]) + sb * (c[:, 1] - a[:, 1]) + sc * (a[:, 1] - b[:, 1])) / d
+        uy = (sa * (c[:, 0] - b[:, 0]) + sb * (a[:, 0] - c[:, 0]) + sc * (b[:, 0] - a[:, 0])) / d
+    centres = np.c_[ux, uy]
+    return centres, np.linalg.norm(a - centres, axis=1)
+
+
 def fit_circle(
     xy: np.ndarray, tries: int = 64, inlier: float = 0.002, seed: int = 0
 ) -> tuple[np.ndarray, float]:
@@ -70,18 +87,16 @@ def fit_circle(
         ``(centre (2,), radius)``.
     """
     xy = np.asarray(xy, np.float64)
-    rng = np.random.default_rng(seed)
-    best, best_count = None, -1
-    for _ in range(tries):
-        centre, radius = _circle_lsq(xy[rng.choice(len(xy), 3, replace=False)])
-        if not np.isfinite(radius) or radius == 0.0:
-            continue
-        count = int((np.abs(np.linalg.norm(xy - centre, axis=1) - radius) <= inlier).sum())
-        if count > best_count:
-            best, best_count = (centre, radius), count
-    if best is None:  # every triple collinear
+    centres, radii = _circumcircles(
+        xy[np.random.default_rng(seed).integers(0, len(xy), (tries, 3))]
+    )
+    ok = np.isfinite(radii) & (radii > 0)
+    if not ok.any():  # every triple collinear (or repeated)
         return _circle_lsq(xy)
-    centre, radius = best
+    off = np.abs(np.linalg.norm(xy[None] - centres[:, None], axis=2) - radii[:, None])
+    counts = np.where(ok, (off <= inlier).sum(1), -1)
+    k = int(np.argmax(counts))
+    centre, radius = centres[k], float(radii[k])
     for _ in range(2):
         off = np.abs(np.linalg.norm(xy - centre, axis=1) - radius)
         near = off <= max(2.5 * float(np.median(off[off <= inlier])), inlier)
