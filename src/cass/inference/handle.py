@@ -38,7 +38,8 @@ HANDLE_REACH_M = 0.05  # and this far at most,
 HANDLE_NEAR_M = 0.03  # within this distance of the posed reconstruction,
 HANDLE_HEIGHTS = (0.15, 0.95)  # and between these fractions of its height: a mask that
 # leaks onto the table (or a neighbour) must not make a handle; these three tests took the
-# builtin segmenter's val mugs from 22% to 51% within 5 degrees and 5 cm (28% untouched)
+# builtin segmenter's val300 mugs from 22% to about half within 5 degrees and 5 cm (28%
+# untouched; README)
 HANDLE_MIN_POINTS = 8  # fewer points beyond the circle: no handle seen
 HANDLE_MIN_CONCENTRATION = 0.8  # length of the mean unit direction of the handle points
 HANDLE_MAX_TURN_DEG = 45.0  # a larger turn is more likely a false handle than a wrong yaw
@@ -99,8 +100,10 @@ def fit_circle(
     centre, radius = centres[k], float(radii[k])
     for _ in range(2):
         off = np.abs(np.linalg.norm(xy - centre, axis=1) - radius)
-        near = off <= max(2.5 * float(np.median(off[off <= inlier])), inlier)
-        centre, radius = _circle_lsq(xy[near])
+        on = off[off <= inlier]
+        if len(on) < 3:
+            break
+        centre, radius = _circle_lsq(xy[off <= max(2.5 * float(np.median(on)), inlier)])
     return centre, radius
 
 
