@@ -1,5 +1,6 @@
-# The bundled model's architecture trained from scratch in one command, about two hours
-# on this 2-core machine (2 threads, about 1.1 s per iteration in either stage): the cpu
+# The bundled model's architecture trained from scratch in one command, about 90 minutes
+# of steps on this 2-core machine (2 threads, idle: about 0.8 s per iteration in stage 1
+# and 1.0 s in stage 2, plus a few minutes to load the data): the cpu
 # preset with the dense pose head whose votes see their own pixel (model.dense_pixels), a
 # separate max-pooled PointNet for the pose features (no_dm, geo_pool), a mean+max-pooled
 # RGB-D encoder, view-canonical end-over-end targets, lying instances drawn 4x and

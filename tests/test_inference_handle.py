@@ -89,7 +89,7 @@ def test_face_handle_leaves_a_mug_alone_without_a_believable_handle():
     R_net = axis_angle_to_matrix(up * np.radians(20.0)) @ R_true
     # the handle hidden (only the body's points)
     R, t, turned = face_handle(recon, R_net, t_true, no_handle)
-    assert not turned and R is not None and np.array_equal(R, R_net) and np.array_equal(t, t_true)
+    assert not turned and np.array_equal(R, R_net) and np.array_equal(t, t_true)
     # a handle further from the network's yaw than the turn allowed: more likely not one
     far = axis_angle_to_matrix(up * np.radians(HANDLE_MAX_TURN_DEG + 20.0)) @ R_true
     R, t, turned = face_handle(recon, far, t_true, observed)

@@ -46,6 +46,7 @@ def test_every_mode_of_each_option_is_accepted():
         ("box", "tight", "box='tight'"),
         ("refine", "magic", "refine 'magic'"),
         ("refine", "auto:laptop", "refine 'auto:laptop'"),
+        ("refine", "icp:", "give 'icp:cat1,cat2'"),
     ],
 )
 def test_a_bad_mode_is_refused_by_name_when_the_pipeline_is_made(field, value, message):

@@ -26,6 +26,7 @@ from cass.errors import InputError
 from cass.geometry.boxes import center_on_box, grow_box_to_points
 from cass.geometry.projection import backproject
 from cass.inference.handle import face_handle
+from cass.inference.icp import refine_pose
 from cass.inference.inputs import (
     check_depth_units,
     check_frame,
@@ -322,8 +323,6 @@ def _grow_box(obj: ObjectEstimate, observed: np.ndarray) -> None:
 
 
 def _refined(obj: ObjectEstimate, observed: np.ndarray, scale: bool) -> ObjectEstimate:
-    from cass.inference.icp import refine_pose
-
     res = refine_pose(obj.recon, obj.R, obj.t, observed, scale=scale, lock_weak=ICP_LOCK_WEAK)
     if not res.changed:
         return obj

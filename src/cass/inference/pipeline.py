@@ -78,13 +78,16 @@ BOX_HELP = (
 )
 
 
-def parse_refine(spec: str, categories: Sequence[str]) -> tuple[str, frozenset[int] | None]:
+def parse_refine(
+    spec: str, categories: Sequence[str] | None = None
+) -> tuple[str, frozenset[int] | None]:
     """Split a refinement spec ``MODE`` or ``MODE:cat1,cat2`` into the mode and class ids.
 
     Args:
         spec: ``none``, ``icp`` or ``icp-scale``, optionally followed by ``:`` and a
             comma-separated list of category names.
-        categories: the model's category names (class id ``i + 1`` for ``categories[i]``).
+        categories: the model's category names (class id ``i + 1`` for ``categories[i]``);
+            ``None`` checks the spec's form only (its class ids are then ``None``).
 
     Returns:
         ``(mode, class_ids)``; ``class_ids`` is ``None`` when every object is refined.
@@ -100,6 +103,8 @@ def parse_refine(spec: str, categories: Sequence[str]) -> tuple[str, frozenset[i
     wanted = [n.strip() for n in names.split(",") if n.strip()]
     if mode == "none" or not wanted:
         raise InputError(f"refine {spec!r}: give 'icp:cat1,cat2' (a mode and categories)")
+    if categories is None:
+        return mode, None
     unknown = [n for n in wanted if n not in categories]
     if unknown:
         raise InputError(
@@ -141,12 +146,7 @@ class Pipeline:
             if value not in allowed:
                 raise InputError(f"{name}={value!r}: expected one of {list(allowed)}")
         if self.refine != "auto":
-            mode = str(self.refine).partition(":")[0]
-            if mode not in REFINE_MODES:
-                raise InputError(
-                    f"refine {self.refine!r}: expected 'auto' or one of "
-                    f"{list(REFINE_MODES)}[:categories]"
-                )
+            parse_refine(self.refine)  # the categories are checked against a model later
 
     @classmethod
     def paper(cls) -> Pipeline:

@@ -68,7 +68,7 @@ class RGBDEncoder(nn.Module):
         self.head = LatentHead(pooled_dim, latent_dim, variational, logvar_init)
         if pool == "mean+max":
             # The heads start on the mean alone and learn to use the max. The max of 500
-            # BatchNorm-ed features reaches 20-60, and default-initialised weights on it
+            # BatchNorm-ed features reached 17-67, and default-initialised weights on it
             # gave log-variances of 26 within two Adam steps and Chamfer spikes of 1e5 m^2
             # from scratch; warm starts, which widen the heads with zero weights, never did.
             for linear in (self.head.mu, self.head.logvar):
