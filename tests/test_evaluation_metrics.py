@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from cass.errors import InputError
 from cass.evaluation import (
     NocsEvaluator,
     average_precision,
@@ -176,20 +177,41 @@ def test_perfect_predictions_score_100(records):
         assert all(v == pytest.approx(100.0) for v in row.values()), (name, row)
 
 
-def test_class_without_ground_truth_is_null_and_out_of_the_mean(records):
-    no_laptop = []
-    for r in perfect(records):
-        keep_g, keep_p = r["gt_class_ids"] != 5, r["pred_class_ids"] != 5
+def without_class(records, class_id):
+    """The records with every ground truth and prediction of ``class_id`` taken out."""
+    out = []
+    for r in records:
+        keep_g, keep_p = r["gt_class_ids"] != class_id, r["pred_class_ids"] != class_id
         r = dict(r)
         for k in ("gt_class_ids", "gt_RTs", "gt_scales", "gt_handle_visibility"):
             r[k] = r[k][keep_g]
         for k in ("pred_class_ids", "pred_RTs", "pred_scales", "pred_scores"):
             r[k] = r[k][keep_p]
-        no_laptop.append(r)
-    report = evaluate(no_laptop)
+        for k, keep in (("gt_clouds", keep_g), ("pred_clouds", keep_p)):
+            if r.get(k) is not None:
+                r[k] = [c for c, kept in zip(r[k], keep, strict=True) if kept]
+        out.append(r)
+    return out
+
+
+def test_class_without_ground_truth_is_null_and_out_of_the_mean(records):
+    report = evaluate(without_class(perfect(records), 5))
     assert report.metrics["laptop"] is None
     assert report.metrics["mean"]["IoU50"] == pytest.approx(100.0)
     assert report.to_dict()["curves"]["iou"]["laptop"] is None
+
+
+def test_class_ids_score_a_selection_as_if_the_rest_were_never_there(records):
+    everything = evaluate(records)
+    chosen = evaluate(records, class_ids=(6, 1, 2, 3, 4))  # all but laptops, any order
+    by_hand = evaluate(without_class(records, 5))
+    assert chosen.metrics == by_hand.metrics and chosen.metrics["laptop"] is None
+    assert chosen.metrics["mug"] == everything.metrics["mug"]  # matching is per class
+    assert chosen.metrics["mean"] != everything.metrics["mean"]
+    assert chosen.config["class_ids"] == (1, 2, 3, 4, 6)
+    for bad in ((), (7,)):
+        with pytest.raises(InputError, match="class_ids"):
+            evaluate(records, class_ids=bad)
 
 
 def test_batching_and_reset_change_nothing(records):

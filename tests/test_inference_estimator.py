@@ -252,6 +252,47 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
         Estimator(est.net, est.categories, est.spec, "cpu", auto_refine="icp:plate")
 
 
+def test_a_model_of_some_categories_keeps_their_nocs_ids(data, tmp_path, capsys):
+    """Training on ``data.categories`` keeps NOCS class ids; inference and scoring follow."""
+    from cass.categories import by_id
+    from cass.cli import main
+
+    record = NocsDataset(data, "test")[0]
+    dets = GtSegmenter()(record)
+    present = sorted({d.class_id for d in dets})
+    assert len(present) >= 2, "the test frame needs two categories"
+    kept = present[-1]  # not id 1: a one-category model's class id is its NOCS id
+    name = by_id(kept).name
+    path = tiny_checkpoint(tmp_path / "some.pt", [name])
+    est = Estimator.from_checkpoint(path, device="cpu")
+    assert est.class_ids == (kept,)
+    assert parse_refine(f"icp:{name}", est.categories) == ("icp", frozenset({kept}))
+    with pytest.warns(SkippedObjectWarning, match=r"not trained on \(.*; it knows " + name):
+        objects = est.predict(record.color, record.depth, record.intrinsics, detections=dets)
+    assert [o.class_id for o in objects] == [d.class_id for d in dets if d.class_id == kept]
+    assert {o.category for o in objects} == {name}
+
+    res = tmp_path / "infer_some"
+    args = ["infer", str(data), "--checkpoint", str(path), "--device", "cpu", "--out", str(res)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SkippedObjectWarning)  # the split run filters first
+        assert main([*args, "--overlays", "0", "--evaluate"]) == 0
+    metrics = json.loads((res / "report" / "metrics.json").read_text())["metrics"]
+    assert [c for c, row in metrics.items() if row is not None] == [name, "mean"]
+    assert metrics["mean"] == metrics[name]
+    capsys.readouterr()
+    scored = ["evaluate", str(res / "results"), "--quiet", "--json"]
+    assert main([*scored, str(tmp_path / "a.json")]) == 0
+    every = json.loads((tmp_path / "a.json").read_text())["metrics"]
+    assert every[by_id(present[0]).name] is not None  # its ground truth, never predicted
+    assert every[by_id(present[0]).name]["IoU25"] == 0
+    only = ["evaluate", str(res / "results"), "--quiet", "--categories", name]
+    assert main([*only, "--json", str(tmp_path / "b.json")]) == 0
+    assert json.loads((tmp_path / "b.json").read_text())["metrics"] == metrics
+    assert main([*only[:-1], "teapot"]) == 2
+    assert "unknown category 'teapot'" in capsys.readouterr().err
+
+
 def test_estimator_refuses_bad_inputs_and_checkpoints(data, model, tmp_path):
     est = Estimator.from_checkpoint(model, device="cpu")
     record = NocsDataset(data, "test")[0]

@@ -52,6 +52,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="sample size of the exact EMD (default 500)",
     )
     p.add_argument(
+        "--categories",
+        metavar="NAMES",
+        help="score only these categories, a comma list such as 'bowl,mug' (the rest of "
+        "the ground truths and predictions are dropped; default: all)",
+    )
+    p.add_argument(
         "--out", metavar="REPORT_DIR", help="write report.md, metrics.json and ap_curves.png"
     )
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
@@ -76,11 +82,16 @@ def _progress(items, total: int, desc: str):
 
 def run(args: argparse.Namespace) -> int:
     """Run the evaluation described by the parsed arguments."""
+    from cass.categories import resolve
     from cass.evaluation.evaluator import EvaluationConfig, NocsEvaluator
     from cass.evaluation.io import find_result_files, load_result_file
     from cass.evaluation.object_errors import median_errors, median_errors_markdown, object_errors
 
+    class_ids = None
+    if args.categories:
+        class_ids = tuple(c.id for c in resolve(args.categories))
     config = EvaluationConfig(
+        class_ids=class_ids,
         iou_mode=args.iou_mode,
         shift_max=args.shift_max,
         use_matches_for_pose=args.use_matches_for_pose,

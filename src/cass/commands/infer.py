@@ -69,7 +69,8 @@ def run(args) -> int:
         from cass.evaluation.evaluator import evaluate
         from cass.evaluation.io import load_results
 
-        report = evaluate(load_results(Path(args.out) / "results"))
+        # a model of some categories is scored on those only
+        report = evaluate(load_results(Path(args.out) / "results"), class_ids=estimator.class_ids)
         report.write(Path(args.out) / "report")
         print(report.markdown(), end="")
     return 0

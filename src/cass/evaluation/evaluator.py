@@ -40,7 +40,7 @@ import numpy as np
 from cass.categories import CATEGORIES, is_symmetric
 from cass.errors import InputError
 from cass.evaluation.ap import average_precision
-from cass.evaluation.io import FrameResult, validate_record
+from cass.evaluation.io import FrameResult, keep_classes, validate_record
 from cass.evaluation.iou import symmetric_box_iou
 from cass.evaluation.matching import match_rows_by_iou, match_rows_by_pose, score_order
 from cass.evaluation.pose_error import pose_errors
@@ -70,6 +70,9 @@ class EvaluationConfig:
         iou_pose_threshold: that IoU threshold; must lie on the 0.01 grid.
         emd_points: sample size for the exact EMD (``None``: the full smaller cloud).
         seed: seed of the EMD subsampling.
+        class_ids: score only these classes (e.g. those of a model trained on some
+            categories); ``None``: all. Ground truths and predictions of other classes
+            are dropped, so those classes have no AP and stay out of the mean.
     """
 
     iou_mode: str = "legacy"
@@ -79,8 +82,18 @@ class EvaluationConfig:
     iou_pose_threshold: float = 0.1
     emd_points: int | None = 500
     seed: int = 0
+    class_ids: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.class_ids is not None:
+            ids = tuple(sorted({int(c) for c in self.class_ids}))
+            unknown = [c for c in ids if c not in _VALID_IDS]
+            if unknown or not ids:
+                raise InputError(
+                    f"class_ids {self.class_ids!r}: expected a non-empty selection of "
+                    f"{sorted(_VALID_IDS)}"
+                )
+            object.__setattr__(self, "class_ids", ids)
         if self.iou_mode not in IOU_MODES:
             raise InputError(f"iou_mode {self.iou_mode!r}: expected one of {list(IOU_MODES)}")
         steps = float(self.shift_max) * 2
@@ -357,6 +370,8 @@ class NocsEvaluator:
                 :func:`~cass.evaluation.io.validate_record`).
         """
         frame = validate_record(record, source or f"frame {self._frames}")
+        if self.config.class_ids is not None:
+            frame = keep_classes(frame, self.config.class_ids)
         self._pending.append(frame)
         self._frames += 1
         if len(self._pending) >= self.batch_frames:

@@ -31,7 +31,7 @@ import os
 import pickle
 import tempfile
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,7 @@ __all__ = [
     "RESULT_GLOB",
     "FrameResult",
     "validate_record",
+    "keep_classes",
     "find_result_files",
     "load_result_file",
     "load_results",
@@ -258,6 +259,30 @@ def validate_record(record: Mapping, source: str = "<record>") -> FrameResult:
         pred_scores=scores,
         pred_clouds=_clouds(record, "pred_clouds", source, n_pred),
         gt_clouds=_clouds(record, "gt_clouds", source, n_gt),
+    )
+
+
+def keep_classes(frame: FrameResult, class_ids) -> FrameResult:
+    """``frame`` with only the ground truths and predictions of ``class_ids`` (order kept)."""
+    wanted = np.asarray(sorted(int(c) for c in class_ids), dtype=np.int64)
+    gt = np.isin(frame.gt_class_ids, wanted)
+    pred = np.isin(frame.pred_class_ids, wanted)
+
+    def clouds(values, keep):
+        return None if values is None else tuple(v for v, k in zip(values, keep, strict=True) if k)
+
+    return replace(
+        frame,
+        gt_class_ids=frame.gt_class_ids[gt],
+        gt_RTs=frame.gt_RTs[gt],
+        gt_scales=frame.gt_scales[gt],
+        gt_handle_visible=frame.gt_handle_visible[gt],
+        pred_class_ids=frame.pred_class_ids[pred],
+        pred_RTs=frame.pred_RTs[pred],
+        pred_scales=frame.pred_scales[pred],
+        pred_scores=frame.pred_scores[pred],
+        pred_clouds=clouds(frame.pred_clouds, pred),
+        gt_clouds=clouds(frame.gt_clouds, gt),
     )
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cass.categories import has_handle, is_symmetric, resolve
+from cass.categories import CATEGORIES, by_name, has_handle, is_symmetric, resolve
 from cass.datasets.item import InputSpec
 from cass.datasets.window import depth_to_mm
 from cass.errors import InputError
@@ -45,6 +45,7 @@ from cass.inference.table import (
 __all__ = ["Estimator", "SkippedObjectWarning"]
 
 KEYS = ("rgb", "choose", "points", "class_id")
+NOCS_IDS = frozenset(c.id for c in CATEGORIES)
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
 # refine's ICP keeps the translation along its least-constrained direction when that is
 # constrained less than this fraction of the best (a laptop's hinge; refine_pose's
@@ -68,7 +69,8 @@ class Estimator:
 
     Args:
         net: a :class:`cass.models.CassNet` (moved to ``device`` and put in eval mode).
-        categories: the category names of class ids ``1..K``.
+        categories: the names of the categories the model was trained on (its class ids
+            are their NOCS ids, :mod:`cass.categories`, whether all six or some).
         spec: crop size and point counts the network was trained with.
         device: where to run.
         auto_refine: the refinement ``refine="auto"`` applies (the bundled model's
@@ -88,6 +90,7 @@ class Estimator:
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
         self.categories = list(categories)
+        self.class_ids = tuple(sorted(by_name(c).id for c in self.categories))
         self.spec = spec
         self.source = "<in memory>"
         parse_refine(auto_refine, self.categories)
@@ -146,10 +149,11 @@ class Estimator:
             raise InputError(
                 f"checkpoint {path}: weights do not fit its model config ({exc})"
             ) from None
-        if mcfg.num_classes != len(cats):
+        beyond = [c for c in cats if by_name(c).id > mcfg.num_classes]
+        if beyond:
             raise InputError(
-                f"checkpoint {path}: {mcfg.num_classes} classes in the model, {len(cats)} "
-                "categories listed"
+                f"checkpoint {path}: categories {beyond} have NOCS class ids beyond the "
+                f"model's num_classes={mcfg.num_classes}"
             )
         data = ckpt["config"].get("data", {})
         spec = InputSpec(
@@ -205,8 +209,8 @@ class Estimator:
 
         Returns:
             One :class:`ObjectEstimate` per usable detection, in the detections' order.
-            A detection with fewer than ``spec.min_points`` depth pixels is skipped with a
-            :class:`SkippedObjectWarning`.
+            A detection with fewer than ``spec.min_points`` depth pixels, or of a category
+            the model was not trained on, is skipped with a :class:`SkippedObjectWarning`.
         """
         rgb, depth = check_frame(rgb, depth)
         H, W = depth.shape
@@ -263,18 +267,21 @@ class Estimator:
     def _inputs(self, rgb, depth, K, detections, seed):
         depth_mm = depth_to_mm(depth)  # the unit the model was trained on
         H, W = depth.shape
-        dets, items = [], []
+        dets, items, untrained = [], [], []
         for i, det in enumerate(detections):
             mask = np.asarray(det.mask, dtype=bool)
             if mask.shape != (H, W):
                 raise InputError(
                     f"detection {i}: mask is {mask.shape[1]}x{mask.shape[0]}, the frame {W}x{H}"
                 )
-            if not 1 <= det.class_id <= len(self.categories):
-                raise InputError(
-                    f"detection {i}: class id {det.class_id} is not among the model's "
-                    f"1..{len(self.categories)} ({', '.join(self.categories)})"
-                )
+            if det.class_id not in self.class_ids:
+                if det.class_id not in NOCS_IDS:
+                    raise InputError(
+                        f"detection {i}: class id {det.class_id} is not a NOCS class id "
+                        f"{sorted(NOCS_IDS)}"
+                    )
+                untrained.append(det.category)
+                continue
             item = object_input(rgb, depth_mm, mask, K, det.class_id, self.spec, seed + i)
             if item is None:
                 n = int(np.count_nonzero(mask & (depth_mm > 0)))
@@ -287,6 +294,14 @@ class Estimator:
                 continue
             dets.append(Detection(det.class_id, det.score, mask, det.instance_id))
             items.append(item)
+        if untrained:
+            warnings.warn(
+                f"{len(untrained)} detection(s) of categories the model was not trained on "
+                f"({', '.join(sorted(set(untrained)))}; it knows {', '.join(self.categories)}) "
+                "skipped",
+                SkippedObjectWarning,
+                stacklevel=3,
+            )
         return dets, items
 
     @torch.no_grad()

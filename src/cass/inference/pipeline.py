@@ -16,6 +16,7 @@ import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from cass.categories import by_name
 from cass.errors import InputError
 from cass.inference.table import TABLE_MODES
 
@@ -86,11 +87,12 @@ def parse_refine(
     Args:
         spec: ``none``, ``icp`` or ``icp-scale``, optionally followed by ``:`` and a
             comma-separated list of category names.
-        categories: the model's category names (class id ``i + 1`` for ``categories[i]``);
-            ``None`` checks the spec's form only (its class ids are then ``None``).
+        categories: the model's category names; ``None`` checks the spec's form only
+            (its class ids are then ``None``).
 
     Returns:
-        ``(mode, class_ids)``; ``class_ids`` is ``None`` when every object is refined.
+        ``(mode, class_ids)``: the NOCS class ids of the named categories, ``None`` when
+        every object is refined.
 
     Raises:
         InputError: on an unknown mode or category, or an empty list.
@@ -111,7 +113,7 @@ def parse_refine(
             f"refine {spec!r}: unknown category {unknown[0]!r}; the model's are "
             f"{', '.join(categories)}"
         )
-    return mode, frozenset(categories.index(n) + 1 for n in wanted)
+    return mode, frozenset(by_name(n).id for n in wanted)
 
 
 @dataclass(frozen=True)

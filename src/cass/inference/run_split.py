@@ -153,7 +153,9 @@ def infer_split(
             continue
         record = dataset.load(ref)
         t0 = time.perf_counter()
-        detections = segmenter(record)
+        # a model of some categories estimates those; the other objects stay unmatched
+        # ground truth, which `cass evaluate --categories` leaves out
+        detections = [d for d in segmenter(record) if d.class_id in estimator.class_ids]
         t1 = time.perf_counter()
         objects = estimator.predict(
             record.color,
