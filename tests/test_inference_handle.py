@@ -1,4 +1,4 @@
-"""A standing mug's yaw from the handle in its depth points: circle fit and the turn."""
+"""A mug's turn about its axis from the handle in its depth points: circle fit and turn."""
 
 import numpy as np
 import pytest
@@ -69,15 +69,19 @@ def test_fit_circle_is_exact_on_an_arc_and_ignores_points_off_it():
     assert radius == pytest.approx(r, abs=1e-6)
 
 
+@pytest.mark.parametrize("lying", [False, True])
 @pytest.mark.parametrize("yaw_off", [-30.0, -8.0, 12.0, 35.0])
-def test_face_handle_turns_a_mug_onto_the_handle_about_its_own_axis(yaw_off):
+def test_face_handle_turns_a_mug_onto_the_handle_about_its_own_axis(yaw_off, lying):
     recon, R_true, t_true, observed, _ = _scene(handle_yaw_deg=40.0)
+    if lying:  # the same view turned a quarter about the optical axis: the mug on its side
+        quarter = axis_angle_to_matrix(np.array([0.0, 0.0, np.pi / 2]))
+        R_true, t_true, observed = quarter @ R_true, quarter @ t_true, observed @ quarter.T
     up = R_true[:, 1]
     R_net = axis_angle_to_matrix(up * np.radians(yaw_off)) @ R_true
     R, t, turned = face_handle(recon, R_net, t_true, observed)
     assert turned
     assert _angle_deg(R, R_true) < 2.0
-    np.testing.assert_allclose(R[:, 1], up, atol=1e-12)  # still standing
+    np.testing.assert_allclose(R[:, 1], up, atol=1e-12)  # the axis kept
     axis = np.array([AXIS_X, 0.0, 0.0])
     # the body's axis stays where the network put it
     np.testing.assert_allclose(R @ axis + t, R_net @ axis + t_true, atol=1e-3)

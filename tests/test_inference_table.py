@@ -14,6 +14,7 @@ from cass.inference.table import (
     TablePlane,
     _turn,
     choose_end,
+    choose_mug_end,
     end_fit,
     fit_table_plane,
     ransac_plane,
@@ -212,3 +213,38 @@ def test_choose_end_turns_a_lying_bottle_onto_the_end_its_depth_shows():
         assert _angle(R[:, 1], R_true[:, 1]) < 3.0  # the neck where the depth shows it
         assert _angle(R[:, 1], plane.normal) == pytest.approx(90.0, abs=1e-6)  # still lying
         assert np.linalg.norm(t - t_true) < 0.01
+
+
+def _mug_body(n=3000, seed=0):
+    """``(N, 3)`` points and outward normals of a handleless mug centred on its box: a
+    cylinder 8 cm wide from y = -5 to 5 cm, open at the top, closed at the bottom."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(0, 2 * np.pi, n)
+    k = n // 4  # the bottom disc
+    y = np.r_[rng.uniform(-0.05, 0.05, n - k), np.full(k, -0.05)]
+    r = np.r_[np.full(n - k, 0.04), np.sqrt(rng.uniform(0, 1, k)) * 0.04]
+    points = np.stack([r * np.cos(a), y, r * np.sin(a)], 1)
+    normals = np.r_[
+        np.stack([np.cos(a), 0 * a, np.sin(a)], 1)[: n - k], np.tile([0, -1.0, 0], (k, 1))
+    ]
+    return points, normals
+
+
+def test_choose_mug_end_finds_the_closed_end_and_keeps_the_handle_side():
+    # lying, its axis pointing right and away from the camera: the closed bottom is seen
+    y = np.array([0.8, 0.0, 0.6])
+    z = np.array([0.0, -1.0, 0.0])  # up
+    R_true = np.stack([np.cross(y, z), y, z], 1)
+    t_true = np.array([0.02, 0.26, 0.8])
+    model, normals = _mug_body()
+    cam = model @ R_true.T + t_true
+    seen = (normals @ R_true.T * -cam).sum(1) > 0
+    visible = cam[seen][::4]
+    observed = visible + np.random.default_rng(1).normal(0, 0.001, visible.shape)
+    recon = _mug_body(500, seed=2)[0]
+    wrong = R_true @ np.diag([1.0, -1.0, -1.0])  # the open end where the bottom is
+    np.testing.assert_allclose(wrong[:, 0], R_true[:, 0])  # the handle's side is the same
+    for start, turned in ((R_true, False), (wrong, True)):
+        R, flipped = choose_mug_end(recon, start, t_true, observed)
+        assert flipped is turned
+        np.testing.assert_allclose(R, R_true, atol=1e-12)

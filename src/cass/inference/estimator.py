@@ -6,8 +6,8 @@ of the frame in one batch; centre each reconstruction on its box (the box is the
 reconstruction's axis-aligned extent, paper 3.3, and the pose is moved to the box centre
 so that NOCS-style ``[R|t]`` with ``+-size/2`` describes the box); then, each optional:
 refine with ICP against the observed points, stand objects exactly on the table plane (and
-lay a lying bottle or can on the end its depth shows, and turn a standing mug to face the
-handle its depth shows), and grow each box to hold the object's observed points.
+lay a lying bottle, can or mug on the end its depth shows, and turn a mug to face the handle
+its depth shows), and grow each box to hold the object's observed points.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from cass.inference.pipeline import BOX_NEAR_M, BOX_PERCENTILE, Pipeline, parse_
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
 from cass.inference.table import (
     choose_end,
+    choose_mug_end,
     fit_table_plane,
     rest_on_table,
     touches,
@@ -195,9 +196,11 @@ class Estimator:
                 exactly upright or on their side (:mod:`cass.inference.table`;
                 :attr:`ObjectEstimate.rest`) and a lying bottle or can is laid on whichever
                 end fits the observed points better after ICP
-                (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`)
-                and a standing mug is turned about its axis to face the handle seen in
-                its depth (:func:`~cass.inference.handle.face_handle`;
+                (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`),
+                a lying mug likewise but about its own x axis and without ICP
+                (:func:`~cass.inference.table.choose_mug_end`), and a mug is turned about
+                its axis to face the handle seen in its depth
+                (:func:`~cass.inference.handle.face_handle`;
                 :attr:`ObjectEstimate.handle_turned`), ``"level"`` the rest pose only,
                 ``"none"`` no change; ``box``: ``"grow"``,
                 after the steps above the reconstruction's box is grown along each object
@@ -254,10 +257,11 @@ class Estimator:
                 obj = _refined(obj, observed, scale=mode == "icp-scale")
             if plane is not None and touches(plane, observed):
                 obj.R, obj.rest = rest_on_table(obj.R, plane)
-                # bottles and cans (a mug's handle is taken as seen: its ends do not fit apart)
                 if table == "snap" and obj.rest == "lying" and is_symmetric(obj.class_id):
                     obj.R, obj.t, obj.flipped = choose_end(obj.recon, obj.R, obj.t, observed, plane)
-                if table == "snap" and obj.rest == "standing" and has_handle(obj.class_id):
+                if table == "snap" and has_handle(obj.class_id):
+                    if obj.rest == "lying":
+                        obj.R, obj.flipped = choose_mug_end(obj.recon, obj.R, obj.t, observed)
                     obj.R, obj.t, obj.handle_turned = face_handle(obj.recon, obj.R, obj.t, observed)
             if box == "grow":
                 _grow_box(obj, observed)

@@ -1,4 +1,4 @@
-"""A standing mug's yaw from its handle in the depth points.
+"""A mug's turn about its own axis from its handle in the depth points.
 
 The network's yaw of a mug is its weakest rotation: on the 89 standing val300 mugs with the
 handle in view, a median error of 6.5 degrees, 44% within 5 (a throw-away script; README,
@@ -7,6 +7,9 @@ body's points lie on a circle and the handle's stick out of it. :func:`face_hand
 that circle to the observed points, takes the points a little beyond it, at the handle's
 height and near the reconstruction, as the handle, and turns the mug about its own axis
 until its +x axis (the handle's side in the NOCS frame) points at them.
+
+The same holds for a mug lying on its side (its axis then lies in the table plane), once
+:func:`cass.inference.table.choose_mug_end` has chosen which end is which.
 
 A turn is made only when it is believable: enough handle points, pointing one way, and
 within :data:`HANDLE_MAX_TURN_DEG` of the network's yaw, so a mug whose handle is hidden
@@ -123,17 +126,17 @@ def _body_axis(recon: np.ndarray) -> np.ndarray:
 def face_handle(
     recon: np.ndarray, R: np.ndarray, t: np.ndarray, observed: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Turn a standing mug about its axis to face the handle seen in ``observed``.
+    """Turn a mug, standing or lying, about its axis to face the handle seen in ``observed``.
 
     Args:
         recon: ``(M, 3)`` the reconstruction, object frame (+x: the handle's side).
-        R: ``(3, 3)`` rotation whose y axis is the mug's axis (upright on the table).
+        R: ``(3, 3)`` rotation whose y axis is the mug's axis.
         t: ``(3,)`` box centre, camera frame.
         observed: ``(P, 3)`` the mug's observed points, camera frame.
 
     Returns:
-        ``(R', t', turned)``: the pose turned about the vertical line through the
-        reconstruction's body axis, or ``(R, t, False)`` when no believable handle shows.
+        ``(R', t', turned)``: the pose turned about the line of the reconstruction's
+        body axis, or ``(R, t, False)`` when no believable handle shows.
     """
     R, t = np.asarray(R, np.float64), np.asarray(t, np.float64)
     recon, observed = np.asarray(recon, np.float64), np.asarray(observed, np.float64)

@@ -39,8 +39,9 @@ __all__ = [
 # Raised whenever the same options start to give other results, so that `cass infer` does
 # not mix results made before with new ones (2: table="snap" checks lying objects' ends;
 # 3: ICP keeps the translation along the direction it hardly constrains, ICP_LOCK_WEAK;
-# 4: table="snap" turns a standing mug to face the handle its depth shows).
-PIPELINE_REVISION = 4
+# 4: table="snap" turns a standing mug to face the handle its depth shows; 5: and a lying
+# mug, after choosing its end).
+PIPELINE_REVISION = 5
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (

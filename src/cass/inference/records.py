@@ -79,7 +79,7 @@ class ObjectEstimate:
             (``Estimator.predict``'s ``box="grow"``).
         flipped: whether a lying object was turned end over end to fit its observed points
             (``Estimator.predict``'s ``table="snap"``).
-        handle_turned: whether a standing mug was turned about its axis to face the handle
+        handle_turned: whether a mug was turned about its axis to face the handle
             seen in its observed points (``table="snap"``; :mod:`cass.inference.handle`).
     """
 

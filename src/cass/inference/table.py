@@ -19,9 +19,11 @@ that the network tells apart badly, end over end (it is trained to put the end t
 the camera first, right for a can's look-alike ends, a coin toss for a bottle's neck):
 :func:`choose_end` tries both (the second is a half turn about the normal through the box
 centre), refines each with ICP against the observed points and keeps the one whose
-reconstruction fits them better. ``table="snap"`` does this, and also turns a standing mug
-to face the handle its depth shows (:func:`cass.inference.handle.face_handle`);
-``table="level"`` only sets the rest pose exact.
+reconstruction fits them better. A lying mug's look-alike is the half turn about its own
+``x`` axis (:func:`choose_mug_end`, which keeps the handle on its side). ``table="snap"``
+does these, and also turns a mug about its axis to face the handle its depth shows
+(:func:`cass.inference.handle.face_handle`); ``table="level"`` only sets the rest pose
+exact.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ __all__ = [
     "rest_on_table",
     "touches",
     "choose_end",
+    "choose_mug_end",
     "end_fit",
     "TABLE_MODES",
 ]
@@ -196,6 +199,31 @@ def end_fit(recon: np.ndarray, R: np.ndarray, t: np.ndarray, observed: np.ndarra
     """
     d = cKDTree(np.asarray(recon, np.float64) @ np.asarray(R).T + t).query(observed)[0]
     return float(np.sqrt(np.mean(np.minimum(d, END_FIT_CAP_M) ** 2)))
+
+
+def choose_mug_end(
+    recon: np.ndarray, R: np.ndarray, t: np.ndarray, observed: np.ndarray
+) -> tuple[np.ndarray, bool]:
+    """The end-over-end choice for a mug lying on its side.
+
+    A mug's look-alike is the half turn about its own ``x`` axis, ``R @ diag(1, -1, -1)``,
+    which swaps its open and closed ends and keeps the handle on its side (the half turn
+    about the table normal that :func:`choose_end` tries for bottles and cans would move
+    the handle across). The pose whose reconstruction fits ``observed`` better
+    (:func:`end_fit`) is kept; the box centre stays, as the box is symmetric about it.
+    Without ICP, which pulls mugs off more often than onto their pose (README).
+
+    Args:
+        recon: ``(M, 3)`` the reconstruction, object frame. R: ``(3, 3)``, lying on the
+            table. t: ``(3,)`` box centre. observed: ``(P, 3)`` camera frame, P >= 1.
+
+    Returns:
+        ``(R', flipped)``.
+    """
+    R = np.asarray(R, np.float64)
+    turned = R @ np.diag([1.0, -1.0, -1.0])
+    flipped = end_fit(recon, turned, t, observed) < end_fit(recon, R, t, observed)
+    return (turned if flipped else R), bool(flipped)
 
 
 def choose_end(
