@@ -235,15 +235,18 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
     calls.clear()
     est.predict(*args, detections=dets, pipeline=Pipeline(refine="icp"))
     assert calls == [(c, False) for c in classes]
-    # "auto", the default, is the model's own choice: none for a checkpoint of ours ...
-    assert est.auto_refine == "none" and est.resolve().refine == "none"
+    # "auto", the default: ICP on laptops for a model that has them, none without ...
+    assert est.auto_refine == "icp:laptop" and est.resolve().refine == "icp:laptop"
     assert est.resolve(Pipeline(refine="icp", box="recon")) == Pipeline("icp", box="recon")
     with pytest.raises(InputError, match="unknown category 'plate'"):
         est.resolve(Pipeline(refine="icp:plate"))  # the model's categories are checked
     calls.clear()
     est.predict(*args, detections=dets)
-    assert calls == []
-    # ... or the one it was built with (the bundled model's BUNDLED_REFINE)
+    assert calls == [(5, False)] * classes.count(5)
+    no_laptop = [c for c in est.categories if c != "laptop"]
+    assert Estimator(est.net, no_laptop, est.spec, "cpu").resolve().refine == "none"
+    # ... or the one it was built with
+    calls.clear()
     name = est.categories[first - 1]
     chosen = Estimator(est.net, est.categories, est.spec, "cpu", auto_refine=f"icp:{name}")
     chosen.predict(*args, detections=dets)
@@ -458,7 +461,7 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     # results made with other settings never pass for this run's
     assert main([*again, "--refine", "icp"]) == 2
     err = capsys.readouterr().err
-    assert "holds 3 results, but they were made with refine 'none', this run has 'icp'" in err
+    assert "holds 3 results, but they were made with refine 'icp:laptop', this run has 'icp'" in err
     assert main([*again, "--score", "detection"]) == 2
     assert "score 'joint', this run has 'detection'" in capsys.readouterr().err
     from cass.inference.pipeline import PIPELINE_REVISION

@@ -9,7 +9,7 @@ from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.reader import NocsDataset
 from cass.inference.estimator import Estimator
 from cass.inference.segmenters import BuiltinFrameSegmenter, GtSegmenter
-from cass.pretrained import BUNDLED_REFINE, model_path, segmenter_path
+from cass.pretrained import model_path, segmenter_path
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def test_bundled_model_estimates_plausible_poses(frame):
     torch.set_num_threads(1)
     est = Estimator.from_checkpoint(device="cpu")
     assert est.categories == [c.name for c in CATEGORIES]
-    assert est.auto_refine == BUNDLED_REFINE == est.resolve().refine
+    assert est.auto_refine == "icp:laptop" == est.resolve().refine
     objects = est.predict(frame.color, frame.depth, frame.intrinsics, GtSegmenter()(frame))
     assert len(objects) == len(frame.class_ids)
     T = frame.T_cam_obj

@@ -33,7 +33,13 @@ from cass.inference.inputs import (
     object_input,
     resolve_intrinsics,
 )
-from cass.inference.pipeline import BOX_NEAR_M, BOX_PERCENTILE, Pipeline, parse_refine
+from cass.inference.pipeline import (
+    BOX_NEAR_M,
+    BOX_PERCENTILE,
+    Pipeline,
+    parse_refine,
+)
+from cass.inference.pipeline import auto_refine as default_auto_refine
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
 from cass.inference.table import (
     choose_end,
@@ -74,8 +80,8 @@ class Estimator:
             are their NOCS ids, :mod:`cass.categories`, whether all six or some).
         spec: crop size and point counts the network was trained with.
         device: where to run.
-        auto_refine: the refinement ``refine="auto"`` applies (the bundled model's
-            :data:`cass.pretrained.BUNDLED_REFINE`; ``"none"`` for other checkpoints).
+        auto_refine: the refinement ``refine="auto"`` applies (default:
+            :func:`cass.inference.pipeline.auto_refine` of ``categories``).
 
     Use :meth:`from_checkpoint` to load one; :meth:`predict` on a frame.
     """
@@ -86,7 +92,7 @@ class Estimator:
         categories: Sequence[str],
         spec: InputSpec,
         device="cpu",
-        auto_refine: str = "none",
+        auto_refine: str | None = None,
     ):
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
@@ -94,6 +100,8 @@ class Estimator:
         self.class_ids = tuple(sorted(by_name(c).id for c in self.categories))
         self.spec = spec
         self.source = "<in memory>"
+        if auto_refine is None:
+            auto_refine = default_auto_refine(self.categories)
         parse_refine(auto_refine, self.categories)
         self.auto_refine = auto_refine  # what refine="auto" means for this model
 
@@ -128,11 +136,10 @@ class Estimator:
         from cass.models import CassNet, ModelConfig
         from cass.training.checkpoint import load_checkpoint
 
-        auto_refine = "none"
         if path is None:
-            from cass.pretrained import BUNDLED_REFINE, model_path
+            from cass.pretrained import model_path
 
-            path, auto_refine = model_path(), BUNDLED_REFINE
+            path = model_path()
         ckpt = load_checkpoint(path)
         for key in ("model", "model_config", "categories", "config"):
             if key not in ckpt:
@@ -162,7 +169,7 @@ class Estimator:
             n_points=mcfg.n_obs_points,
             n_model_points=mcfg.n_points,
         )
-        est = cls(net, cats, spec, _device(device), auto_refine)
+        est = cls(net, cats, spec, _device(device))
         est.source = str(path)
         return est
 

@@ -25,6 +25,7 @@ __all__ = [
     "PIPELINE_REVISION",
     "REFINE_MODES",
     "REFINE_HELP",
+    "auto_refine",
     "SCORE_MODES",
     "SCORE_HELP",
     "TABLE_MODES",
@@ -47,8 +48,8 @@ REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (
     "ICP refinement against the observed points: 'icp' (rotation and translation) or "
     "'icp-scale' (also scale), for every object or, as 'icp:laptop,bottle', for those "
-    "categories only; 'none'; default 'auto': the model's validated choice (icp:laptop "
-    "for the bundled model, none for others)"
+    "categories only; 'none'; default 'auto': icp:laptop for a model that has laptops, "
+    "else none"
 )
 
 SCORE_MODES = ("joint", "detection")
@@ -117,12 +118,20 @@ def parse_refine(
     return mode, frozenset(by_name(n).id for n in wanted)
 
 
+def auto_refine(categories: Sequence[str]) -> str:
+    """What ``refine="auto"`` means for a model of ``categories``: ICP on laptops
+    (``"icp:laptop"``, with the hinge lock) when it has them, else ``"none"``. Laptops are
+    the one class where ICP helped on val, for the bundled model and the ones before it;
+    on test it also helped the ``cpu_dense`` recipe's model (README)."""
+    return "icp:laptop" if "laptop" in categories else "none"
+
+
 @dataclass(frozen=True)
 class Pipeline:
     """The steps after the network; the defaults are the validated pipeline.
 
     Attributes:
-        refine: ``"auto"`` (the model's own choice, ``Estimator.auto_refine``), ``"none"``,
+        refine: ``"auto"`` (:func:`auto_refine`, ``Estimator.auto_refine``), ``"none"``,
             ``"icp"`` or ``"icp-scale"``, optionally for some categories only:
             ``"icp:laptop,bottle"`` (:func:`parse_refine`; the categories are checked
             against a model by ``Estimator.resolve``).

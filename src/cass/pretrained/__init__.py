@@ -15,13 +15,10 @@ from pathlib import Path
 
 from cass.errors import InputError
 
-__all__ = ["model_path", "segmenter_path", "BUNDLED_REFINE"]
+__all__ = ["model_path", "segmenter_path"]
 
 MODEL = "cass_cpu.pt"
 SEGMENTER = "segmenter.pt"
-# what ``refine="auto"`` means for the bundled model: ICP on laptops only, the one class
-# where it helped on the val split, for this model and the ones before it (README)
-BUNDLED_REFINE = "icp:laptop"
 
 
 def _bundled(name: str) -> Path:
