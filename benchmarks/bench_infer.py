@@ -8,9 +8,9 @@ Frames are generated on the fly (test split, unseen instances) with exactly ``--
 annotated objects each where the scene allows it. Per frame: the builtin segmenter on the
 full 640x480 frame, then the estimator on the ground-truth masks of the frame's objects
 (so every frame has the same object count), then ICP, then the table snap (``level``: plane
-fit and rest-pose turns; ``snap`` adds the end-over-end check of lying bottles and cans
-and the handle turn of standing mugs, each call of
-:func:`~cass.inference.table.choose_end` and :func:`~cass.inference.handle.face_handle`
+fit and rest-pose turns; ``snap`` adds the end-over-end check of lying bottles, cans and
+mugs and the handle turn of mugs, each call of :func:`~cass.inference.table.choose_end`,
+:func:`~cass.inference.table.choose_mug_end` and :func:`~cass.inference.handle.face_handle`
 timed on its own), then the box
 growing. Medians over ``--frames`` frames after 2 warm-up frames. "per object (batch 1)"
 runs each object alone; "segment + estimate" is the default pipeline without ICP (table
@@ -80,7 +80,9 @@ def main() -> None:
     rows = {k: [] for k in ("segment", "estimate", "icp", "table", "box", "single", "total")}
     ends_ms = []  # each end-over-end check the default pipeline (t_default) makes
     estimator_module.choose_end = _timed(estimator_module.choose_end, ends_ms)
-    handles_ms = []  # each handle turn of a standing mug it makes
+    mug_ends_ms = []  # each end choice of a lying mug
+    estimator_module.choose_mug_end = _timed(estimator_module.choose_mug_end, mug_ends_ms)
+    handles_ms = []  # each handle turn of a mug it makes
     estimator_module.face_handle = _timed(estimator_module.face_handle, handles_ms)
     for i, rec in enumerate(records):
         dets = gt(rec)[: args.objects]
@@ -125,9 +127,14 @@ def main() -> None:
             f"| end-over-end check, per lying bottle or can ({len(ends_ms)} checked) | "
             f"{statistics.median(ends_ms):.1f} ms |"
         )
+    if mug_ends_ms:
+        print(
+            f"| end choice, per lying mug ({len(mug_ends_ms)} checked) | "
+            f"{statistics.median(mug_ends_ms):.1f} ms |"
+        )
     if handles_ms:
         print(
-            f"| handle turn, per standing mug ({len(handles_ms)} checked) | "
+            f"| handle turn, per mug ({len(handles_ms)} checked) | "
             f"{statistics.median(handles_ms):.1f} ms |"
         )
     print(f"| box growing, per object | {med['box'] / n:.1f} ms |")
