@@ -3,9 +3,9 @@
     python benchmarks/rest_pose_errors.py RESULTS_DIR [--tilt 45]
 
 RESULTS_DIR holds NOCS result pickles (``cass infer ... --out DIR`` writes them to
-``DIR/results``). A frame's table normal is taken as the median y axis of its ground-truth
-objects (most of them stand upright); an object is *lying* when its own y axis is more than
-``--tilt`` degrees from it. Prints, per category and rest pose (and, for mugs, handle
+``DIR/results``). A frame's table normal is read from its ground-truth rotations and class
+ids (:func:`cass.geometry.rest_pose.table_normal`); an object is *lying* when its own y axis
+is more than ``--tilt`` degrees from it. Prints, per category and rest pose (and, for mugs, handle
 visibility), the objects matched, the median rotation error and the shares within 10 and
 beyond 45 degrees, from :func:`cass.evaluation.object_errors.object_errors`.
 """
@@ -22,9 +22,10 @@ from cass.evaluation.object_errors import object_errors
 from cass.geometry.rest_pose import LYING_TILT_DEG, tilt_from_table
 
 
-def rest_poses(gt_RTs: np.ndarray, tilt_deg: float) -> list[str]:
+def rest_poses(gt_RTs: np.ndarray, class_ids: np.ndarray, tilt_deg: float) -> list[str]:
     """``"lying"`` or ``"upright"`` for each ``(N, 4, 4)`` ground-truth pose of one frame."""
-    return ["lying" if a > tilt_deg else "upright" for a in tilt_from_table(gt_RTs[:, :3, :3])]
+    tilts = tilt_from_table(gt_RTs[:, :3, :3], class_ids)
+    return ["lying" if a > tilt_deg else "upright" for a in tilts]
 
 
 def main() -> None:
@@ -38,7 +39,7 @@ def main() -> None:
     for frame in load_results(args.results):
         if len(frame.gt_class_ids) == 0:
             continue
-        poses = rest_poses(frame.gt_RTs, args.tilt)
+        poses = rest_poses(frame.gt_RTs, frame.gt_class_ids, args.tilt)
         for g, row in enumerate(object_errors(frame)):
             key = (row["category"], poses[g])
             if row["category"] == "mug":

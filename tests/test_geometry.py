@@ -167,6 +167,22 @@ def _about_x(deg: float) -> np.ndarray:
     return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
 
 
+def test_table_normal_from_categories_that_never_lie_or_from_agreeing_axes():
+    table = _about_x(-40.0)
+    upright = table @ rotation_about_y(0.8)
+    lying = [table @ rotation_about_y(a) @ _about_x(90.0) for a in (0.3, 1.4, 2.9)]
+    # one standing and one lying object: ambiguous by rotations alone (the first wins) ...
+    np.testing.assert_allclose(tilt_from_table(np.stack([lying[0], upright])), [0, 90], atol=1e-6)
+    # ... told apart by a category that never lies (a bowl): the old median gave 45 and 45
+    both = np.stack([lying[0], upright])
+    np.testing.assert_allclose(tilt_from_table(both, [6, 2]), [90, 0], atol=1e-6)
+    # a frame where all lie: the normal is the cross product of two of their axes
+    np.testing.assert_allclose(tilt_from_table(np.stack(lying)), [90, 90, 90], atol=1e-6)
+    # half lying, half standing (mugs only): the standing pair agrees, with the lying pair
+    R = np.stack([lying[0], upright, lying[1], table @ rotation_about_y(2.0)])
+    np.testing.assert_allclose(tilt_from_table(R, [6, 6, 6, 6]), [90, 0, 90, 0], atol=1e-6)
+
+
 def test_tilt_from_table_hand_case():
     table = _about_x(-40.0)  # a camera looking down at the table: normal (0, cos 40, -sin 40)
     upright = [table @ rotation_about_y(a) for a in (0.3, 1.7, 4.0)]

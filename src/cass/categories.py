@@ -57,6 +57,8 @@ class Category:
             ``"y_if_handle_hidden"`` for mugs, ``None`` otherwise.
         flips: whether the shape looks nearly alike after a half-turn about the canonical
             x axis (end over end), which ``model.flip_canonical`` takes into account.
+        lies: whether an instance may rest on its side (the data engine lays some down);
+            the others always stand, so their ``y`` axis is the table normal.
     """
 
     id: int
@@ -64,15 +66,16 @@ class Category:
     synset: str
     symmetry: str | None
     flips: bool = False
+    lies: bool = False
 
 
 CATEGORIES: tuple[Category, ...] = (
-    Category(1, "bottle", "02876657", "y", flips=True),
+    Category(1, "bottle", "02876657", "y", flips=True, lies=True),
     Category(2, "bowl", "02880940", "y"),
     Category(3, "camera", "02942699", None),
-    Category(4, "can", "02946921", "y", flips=True),
+    Category(4, "can", "02946921", "y", flips=True, lies=True),
     Category(5, "laptop", "03642806", None),
-    Category(6, "mug", "03797390", "y_if_handle_hidden", flips=True),
+    Category(6, "mug", "03797390", "y_if_handle_hidden", flips=True, lies=True),
 )
 
 NAMES: tuple[str, ...] = tuple(c.name for c in CATEGORIES)

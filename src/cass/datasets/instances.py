@@ -253,12 +253,13 @@ class InstanceDataset(Dataset):
 
     def tilts(self) -> np.ndarray:
         """``(N,)`` degrees between each item's ``y`` axis and its frame's table normal
-        (:func:`~cass.geometry.rest_pose.tilt_from_table` over the frame's items)."""
-        R, frames = self.rotations(), self.index.frame[self._entries]
+        (:func:`~cass.geometry.rest_pose.tilt_from_table` over the frame's items, with
+        their class ids)."""
+        R, frames, classes = self.rotations(), self.index.frame[self._entries], self.class_ids
         out = np.empty(len(self))
         for f in np.unique(frames):
             here = frames == f
-            out[here] = tilt_from_table(R[here])
+            out[here] = tilt_from_table(R[here], classes[here])
         return out
 
     def window(self, index: int) -> InstanceWindow:

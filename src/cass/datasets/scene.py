@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from cass.categories import Category
+from cass.categories import CATEGORIES, Category
 from cass.geometry.rotations import rotation_about_y
 from cass.render.textures import random_texture
 from cass.shapes.mesh import Shape
@@ -162,12 +162,15 @@ def _background(rng: np.random.Generator, cfg: SceneConfig, key: str):
     return parts, (w / 2, d / 2), height
 
 
+_LYING = frozenset(c.name for c in CATEGORIES if c.lies)  # bottle, can, mug
+
+
 def _rest_rotation(
     shape: Shape, category: str, rng: np.random.Generator, lying_probability: float
 ) -> np.ndarray:
     """A stable resting orientation on a horizontal table: upright or on its side, any yaw."""
     R = np.eye(3)
-    if category in ("bottle", "can", "mug") and rng.random() < lying_probability:
+    if category in _LYING and rng.random() < lying_probability:
         # on its side: the y axis becomes horizontal; the mug handle (on +x) stays sideways
         a = np.pi / 2 * rng.choice([-1.0, 1.0])
         R = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
