@@ -181,6 +181,11 @@ def test_table_normal_from_categories_that_never_lie_or_from_agreeing_axes():
     # half lying, half standing (mugs only): the standing pair agrees, with the lying pair
     R = np.stack([lying[0], upright, lying[1], table @ rotation_about_y(2.0)])
     np.testing.assert_allclose(tilt_from_table(R, [6, 6, 6, 6]), [90, 0, 90, 0], atol=1e-6)
+    # a lying axis that happens to be perpendicular to the other lying one agrees with as
+    # many axes as the standing one; the two standing ones, parallel, win the tie
+    across = table @ rotation_about_y(0.3 + np.pi / 2) @ _about_x(90.0)
+    R = np.stack([lying[0], across, upright, table @ rotation_about_y(2.0)])
+    np.testing.assert_allclose(tilt_from_table(R), [90, 90, 0, 0], atol=1e-6)
 
 
 def test_tilt_from_table_hand_case():
