@@ -178,6 +178,7 @@ def test_table_normal_from_categories_that_never_lie_or_from_agreeing_axes():
     np.testing.assert_allclose(tilt_from_table(both, [6, 2]), [90, 0], atol=1e-6)
     # a frame where all lie: the normal is the cross product of two of their axes
     np.testing.assert_allclose(tilt_from_table(np.stack(lying)), [90, 90, 90], atol=1e-6)
+    np.testing.assert_allclose(tilt_from_table(np.stack(lying[:2])), [90, 90], atol=1e-6)
     # half lying, half standing (mugs only): the standing pair agrees, with the lying pair
     R = np.stack([lying[0], upright, lying[1], table @ rotation_about_y(2.0)])
     np.testing.assert_allclose(tilt_from_table(R, [6, 6, 6, 6]), [90, 0, 90, 0], atol=1e-6)

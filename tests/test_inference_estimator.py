@@ -242,7 +242,7 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
         est.resolve(Pipeline(refine="icp:plate"))  # the model's categories are checked
     calls.clear()
     est.predict(*args, detections=dets)
-    assert calls == [(5, False)] * classes.count(5)
+    assert 5 in classes and calls == [(5, False)] * classes.count(5)
     no_laptop = [c for c in est.categories if c != "laptop"]
     assert Estimator(est.net, no_laptop, est.spec, "cpu").resolve().refine == "none"
     # ... or the one it was built with
@@ -292,6 +292,10 @@ def test_a_model_of_some_categories_keeps_their_nocs_ids(data, tmp_path, capsys)
     only = ["evaluate", str(res / "results"), "--quiet", "--categories", name]
     assert main([*only, "--json", str(tmp_path / "b.json")]) == 0
     assert json.loads((tmp_path / "b.json").read_text())["metrics"] == metrics
+    capsys.readouterr()
+    assert main([*only, "--object-errors"]) == 0  # the per-object table: the selection too
+    table = capsys.readouterr().out.split("## Per-object errors")[1]
+    assert f"| {name} |" in table and f"| {by_id(present[0]).name} |" not in table
     assert main([*only[:-1], "teapot"]) == 2
     assert "unknown category 'teapot'" in capsys.readouterr().err
 
@@ -584,7 +588,7 @@ def test_table_level_sets_objects_on_the_plane_and_none_leaves_them(data, model)
         est.predict(*args, detections=dets, pipeline=Pipeline(table="floor"))
 
 
-def test_table_snap_changes_lying_bottles_and_cans_and_standing_mugs_only(data, model):
+def test_table_snap_changes_lying_bottles_cans_and_mugs_and_turns_mugs_only(data, model):
     from cass.categories import by_id
     from cass.inference.handle import HANDLE_MAX_TURN_DEG
     from cass.inference.table import fit_table_plane
@@ -606,11 +610,13 @@ def test_table_snap_changes_lying_bottles_and_cans_and_standing_mugs_only(data, 
                 assert np.linalg.norm(sn.t - lv.t) < 0.05
                 if not sn.flipped:  # the same end: ICP turned it by a little
                     assert sn.R[:, 1] @ lv.R[:, 1] > 0.9
-            elif sn.handle_turned:  # a standing mug turned about its own axis, by a little
-                assert sn.category == "mug" and sn.rest == "standing"
-                np.testing.assert_allclose(sn.R[:, 1], lv.R[:, 1], atol=1e-9)
-                turn = np.degrees(np.arccos(np.clip(sn.R[:, 0] @ lv.R[:, 0], -1, 1)))
-                assert turn <= HANDLE_MAX_TURN_DEG + 1e-6
+            elif sn.category == "mug" and (sn.flipped or sn.handle_turned):
+                assert sn.rest in ("standing", "lying") and (sn.rest == "lying" or not sn.flipped)
+                # a lying mug's other end: the half turn about its own x axis (no ICP)
+                start = lv.R @ np.diag([1.0, -1.0, -1.0]) if sn.flipped else lv.R
+                np.testing.assert_allclose(sn.R[:, 1], start[:, 1], atol=1e-9)  # then turned
+                turn = np.degrees(np.arccos(np.clip(sn.R[:, 0] @ start[:, 0], -1, 1)))
+                assert turn <= HANDLE_MAX_TURN_DEG + 1e-6  # about its own axis, by a little
                 assert np.linalg.norm(sn.t - lv.t) < 0.05
             else:
                 assert not sn.flipped

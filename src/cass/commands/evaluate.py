@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the evaluation described by the parsed arguments."""
     from cass.categories import resolve
     from cass.evaluation.evaluator import EvaluationConfig, NocsEvaluator
-    from cass.evaluation.io import find_result_files, load_result_file
+    from cass.evaluation.io import find_result_files, keep_classes, load_result_file
     from cass.evaluation.object_errors import median_errors, median_errors_markdown, object_errors
 
     class_ids = None
@@ -104,7 +104,9 @@ def run(args: argparse.Namespace) -> int:
         for frame in load_result_file(path):
             evaluator.process(frame)
             if args.object_errors:
-                rows += object_errors(frame)
+                rows += object_errors(
+                    frame if class_ids is None else keep_classes(frame, class_ids)
+                )
     report = evaluator.evaluate()
     if not args.quiet:
         print(report.markdown(), end="")

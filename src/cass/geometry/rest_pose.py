@@ -10,7 +10,8 @@ can be read from the ground-truth rotations of one frame (no table plane is need
   parallel or perpendicular (within :data:`REST_TOLERANCE_DEG`). Where no two axes agree
   and the cross product of two axes explains more objects (a frame where all lie), that
   cross product. Ties go to the axis more others are parallel to, then to the object
-  listed first: one standing and one lying mug cannot be told from the other way round.
+  listed first: one standing and one lying mug cannot be told from the other way round,
+  and two lying objects whose axes happen to be parallel read as standing.
 
 An object whose own ``y`` axis is far from the normal lies on its side.
 """
@@ -48,7 +49,7 @@ def table_normal(y: np.ndarray, class_ids=None) -> np.ndarray:
             return mean / np.linalg.norm(mean)
     parallel, agree = _agreement(y, y)
     best = int(np.argmax(agree * (len(y) + 1) + parallel))  # then more parallel, then first
-    if parallel.max() == 1 and len(y) > 2:
+    if parallel.max() == 1 and len(y) > 1:
         i, j = np.triu_indices(len(y), k=1)
         cross = np.cross(y[i], y[j])
         length = np.linalg.norm(cross, axis=1)

@@ -53,6 +53,7 @@ __all__ = ["Estimator", "SkippedObjectWarning"]
 
 KEYS = ("rgb", "choose", "points", "class_id")
 NOCS_IDS = frozenset(c.id for c in CATEGORIES)
+UNTRAINED = ".*of categories the model was not trained on"  # that warning's text, a regex
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
 # refine's ICP keeps the translation along its least-constrained direction when that is
 # constrained less than this fraction of the best (a laptop's hinge; refine_pose's
@@ -233,13 +234,13 @@ class Estimator:
             if segmenter is None:
                 raise InputError("predict: give detections or a segmenter")
             detections = segmenter(rgb, depth)
-        dets, items = self._inputs(rgb, depth, intr.K, detections, seed)
+        dets, items, masks = self._inputs(rgb, depth, intr.K, detections, seed)
         if not items:
             return []
         out = self._run(items)
         plane = None
         if table != "none":
-            plane = fit_table_plane(depth, intr.K, [d.mask for d in dets], seed)
+            plane = fit_table_plane(depth, intr.K, masks, seed)  # around every detection
         objects = []
         for j, (det, item) in enumerate(zip(dets, items, strict=True)):
             R = out["R"][j].astype(np.float64)
@@ -278,7 +279,7 @@ class Estimator:
     def _inputs(self, rgb, depth, K, detections, seed):
         depth_mm = depth_to_mm(depth)  # the unit the model was trained on
         H, W = depth.shape
-        dets, items, untrained = [], [], []
+        dets, items, untrained, masks = [], [], [], []
         for i, det in enumerate(detections):
             mask = np.asarray(det.mask, dtype=bool)
             if mask.shape != (H, W):
@@ -292,6 +293,7 @@ class Estimator:
                         f"{sorted(NOCS_IDS)}"
                     )
                 untrained.append(det.category)
+                masks.append(mask)  # not estimated, but still kept out of the table's ring
                 continue
             item = object_input(rgb, depth_mm, mask, K, det.class_id, self.spec, seed + i)
             if item is None:
@@ -305,6 +307,7 @@ class Estimator:
                 continue
             dets.append(Detection(det.class_id, det.score, mask, det.instance_id))
             items.append(item)
+            masks.append(mask)
         if untrained:
             warnings.warn(
                 f"{len(untrained)} detection(s) of categories the model was not trained on "
@@ -313,7 +316,7 @@ class Estimator:
                 SkippedObjectWarning,
                 stacklevel=3,
             )
-        return dets, items
+        return dets, items, masks
 
     @torch.no_grad()
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:

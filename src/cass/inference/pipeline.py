@@ -63,9 +63,9 @@ TABLE_HELP = (
     "'snap' (default): find the table plane in the depth around the objects and turn each "
     "object that rests on it by the least that makes it stand (or lie) exactly on it, "
     "keeping the network's yaw; a lying bottle or can is also turned end over end when "
-    "ICP fits its reconstruction to the depth better that way, and a standing mug about "
-    "its axis to face the handle its depth shows; 'level': the rest pose alone; 'none': "
-    "the network's rotation as it is"
+    "ICP fits its reconstruction to the depth better that way, a lying mug likewise about "
+    "its own x axis (without ICP), and a mug about its axis to face the handle its depth "
+    "shows; 'level': the rest pose alone; 'none': the network's rotation as it is"
 )
 
 BOX_MODES = ("grow", "recon")

@@ -22,6 +22,7 @@ from cass.atomic import atomic_write_text
 from cass.datasets.model_points import ModelPointSource
 from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
+from cass.inference.estimator import UNTRAINED, SkippedObjectWarning
 from cass.inference.pipeline import PIPELINE_REVISION, Pipeline
 
 __all__ = ["infer_split", "result_name"]
@@ -153,17 +154,19 @@ def infer_split(
             continue
         record = dataset.load(ref)
         t0 = time.perf_counter()
-        # a model of some categories estimates those; the other objects stay unmatched
-        # ground truth, which `cass evaluate --categories` leaves out
-        detections = [d for d in segmenter(record) if d.class_id in estimator.class_ids]
+        detections = segmenter(record)
         t1 = time.perf_counter()
-        objects = estimator.predict(
-            record.color,
-            record.depth,
-            record.intrinsics,
-            detections=detections,
-            pipeline=pipeline,
-        )
+        with warnings.catch_warnings():
+            # a model of some categories estimates those; the other objects stay unmatched
+            # ground truth, which `cass evaluate --categories` leaves out
+            warnings.filterwarnings("ignore", UNTRAINED, SkippedObjectWarning)
+            objects = estimator.predict(
+                record.color,
+                record.depth,
+                record.intrinsics,
+                detections=detections,
+                pipeline=pipeline,
+            )
         t2 = time.perf_counter()
         seg_ms.append((t1 - t0) * 1e3)
         est_ms.append((t2 - t1) * 1e3)
