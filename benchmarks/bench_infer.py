@@ -97,8 +97,8 @@ def main() -> None:
         t_default = _ms(est.predict, *img, detections=dets, pipeline=Pipeline(refine="none"))
         singles = [_ms(est.predict, *img, detections=[d], pipeline=alone) for d in dets]
         if i < 2:
-            ends_ms.clear()  # warm-up
-            handles_ms.clear()
+            for times in (ends_ms, mug_ends_ms, handles_ms):
+                times.clear()  # warm-up
             continue
         rows["segment"].append(t_seg)
         rows["estimate"].append(t_est)

@@ -13,13 +13,12 @@ median rotation and translation errors (from
 from __future__ import annotations
 
 import argparse
-import pickle
 from collections import defaultdict
 
 import numpy as np
 
 from cass.errors import InputError
-from cass.evaluation.io import find_result_files, validate_record
+from cass.evaluation.io import find_result_files, read_result_records, validate_record
 from cass.evaluation.object_errors import object_errors
 
 
@@ -32,12 +31,15 @@ def cut_by_border(bboxes: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def _records(directory):
     for path in find_result_files(directory):
-        with open(path, "rb") as f:
-            data = pickle.load(f)
-        for record in data if isinstance(data, list) else [data]:
-            if "gt_bboxes" not in record:
-                raise InputError(f"{path}: no 'gt_bboxes' (needed to tell cut objects)")
-            yield validate_record(record, str(path)), record["gt_bboxes"]
+        for record in read_result_records(path):
+            frame = validate_record(record, str(path))
+            boxes = np.asarray(record.get("gt_bboxes", np.zeros((0, 4)))).reshape(-1, 4)
+            if len(boxes) != len(frame.gt_class_ids):
+                raise InputError(
+                    f"{path}: 'gt_bboxes' has {len(boxes)} boxes for "
+                    f"{len(frame.gt_class_ids)} ground truths (needed to tell cut objects)"
+                )
+            yield frame, boxes
 
 
 def _row(name: str, group: str, rows: list[dict]) -> str:

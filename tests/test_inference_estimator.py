@@ -15,7 +15,7 @@ from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
 from cass.geometry.boxes import center_on_box
 from cass.geometry.projection import Intrinsics
-from cass.inference.estimator import Estimator, SkippedObjectWarning
+from cass.inference.estimator import Estimator, SkippedObjectWarning, UntrainedCategoryWarning
 from cass.inference.images import read_depth, read_rgb
 from cass.inference.inputs import (
     DepthUnitWarning,
@@ -270,7 +270,7 @@ def test_a_model_of_some_categories_keeps_their_nocs_ids(data, tmp_path, capsys)
     est = Estimator.from_checkpoint(path, device="cpu")
     assert est.class_ids == (kept,)
     assert parse_refine(f"icp:{name}", est.categories) == ("icp", frozenset({kept}))
-    with pytest.warns(SkippedObjectWarning, match=r"not trained on \(.*; it knows " + name):
+    with pytest.warns(UntrainedCategoryWarning, match=r"not trained on \(.*; it knows " + name):
         objects = est.predict(record.color, record.depth, record.intrinsics, detections=dets)
     assert [o.class_id for o in objects] == [d.class_id for d in dets if d.class_id == kept]
     assert {o.category for o in objects} == {name}
@@ -278,7 +278,7 @@ def test_a_model_of_some_categories_keeps_their_nocs_ids(data, tmp_path, capsys)
     res = tmp_path / "infer_some"
     args = ["infer", str(data), "--checkpoint", str(path), "--device", "cpu", "--out", str(res)]
     with warnings.catch_warnings():
-        warnings.simplefilter("error", SkippedObjectWarning)  # the split run filters first
+        warnings.simplefilter("error", SkippedObjectWarning)  # the split run silences them
         assert main([*args, "--overlays", "0", "--evaluate"]) == 0
     metrics = json.loads((res / "report" / "metrics.json").read_text())["metrics"]
     assert [c for c, row in metrics.items() if row is not None] == [name, "mean"]

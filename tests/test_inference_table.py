@@ -243,8 +243,8 @@ def test_choose_mug_end_finds_the_closed_end_and_keeps_the_handle_side():
     observed = visible + np.random.default_rng(1).normal(0, 0.001, visible.shape)
     recon = _mug_body(500, seed=2)[0]
     wrong = R_true @ np.diag([1.0, -1.0, -1.0])  # the open end where the bottom is
-    np.testing.assert_allclose(wrong[:, 0], R_true[:, 0])  # the handle's side is the same
     for start, turned in ((R_true, False), (wrong, True)):
         R, flipped = choose_mug_end(recon, start, t_true, observed)
         assert flipped is turned
         np.testing.assert_allclose(R, R_true, atol=1e-12)
+        np.testing.assert_allclose(R[:, 0], start[:, 0], atol=1e-12)  # the handle's side kept

@@ -35,6 +35,7 @@ __all__ = [
     "CATEGORIES",
     "NAMES",
     "BG_ID",
+    "IDS",
     "by_id",
     "by_name",
     "has_handle",
@@ -79,6 +80,7 @@ CATEGORIES: tuple[Category, ...] = (
 )
 
 NAMES: tuple[str, ...] = tuple(c.name for c in CATEGORIES)
+IDS: frozenset[int] = frozenset(c.id for c in CATEGORIES)
 _BY_ID = {c.id: c for c in CATEGORIES}
 _BY_NAME = {c.name: c for c in CATEGORIES}
 

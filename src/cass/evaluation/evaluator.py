@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from cass.categories import CATEGORIES, is_symmetric
+from cass.categories import CATEGORIES, IDS, is_symmetric
 from cass.errors import InputError
 from cass.evaluation.ap import average_precision
 from cass.evaluation.io import FrameResult, keep_classes, validate_record
@@ -50,7 +50,7 @@ from cass.geometry.boxes import IOU_MODES
 
 __all__ = ["EvaluationConfig", "Thresholds", "threshold_grids", "NocsEvaluator", "evaluate"]
 
-_VALID_IDS = {c.id for c in CATEGORIES}
+_VALID_IDS = IDS
 _N_IDS = max(_VALID_IDS) + 1
 DEGREE_SENTINEL = 360.0
 SHIFT_SENTINEL = 100.0

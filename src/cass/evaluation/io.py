@@ -47,6 +47,7 @@ __all__ = [
     "validate_record",
     "keep_classes",
     "find_result_files",
+    "read_result_records",
     "load_result_file",
     "load_results",
     "save_result",
@@ -311,11 +312,12 @@ def _unpickle(path: Path):
             return pickle.load(f, encoding="latin1")
 
 
-def load_result_file(path: str | os.PathLike) -> list[FrameResult]:
-    """Read and validate one result pickle (a record or a list of records).
+def read_result_records(path: str | os.PathLike) -> list:
+    """The records of one result pickle as stored (a record or a list of records), not
+    validated (for keys :class:`FrameResult` does not keep, such as ``gt_bboxes``).
 
     Raises:
-        InputError: naming the file, if it cannot be unpickled or a record is invalid.
+        InputError: naming the file, if it cannot be unpickled.
     """
     path = Path(path)
     try:
@@ -324,7 +326,16 @@ def load_result_file(path: str | os.PathLike) -> list[FrameResult]:
         raise
     except Exception as exc:  # any unpickling failure; the message names the file
         raise InputError(f"{path}: cannot read the pickle ({type(exc).__name__}: {exc})") from None
-    records = content if isinstance(content, list) else [content]
+    return content if isinstance(content, list) else [content]
+
+
+def load_result_file(path: str | os.PathLike) -> list[FrameResult]:
+    """Read and validate one result pickle (a record or a list of records).
+
+    Raises:
+        InputError: naming the file, if it cannot be unpickled or a record is invalid.
+    """
+    records = read_result_records(path)
     if len(records) == 1:
         return [validate_record(records[0], str(path))]
     return [validate_record(r, f"{path}[{k}]") for k, r in enumerate(records)]

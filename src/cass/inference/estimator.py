@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cass.categories import CATEGORIES, by_name, has_handle, is_symmetric, resolve
+from cass.categories import IDS, by_name, has_handle, is_symmetric, resolve
 from cass.datasets.item import InputSpec
 from cass.datasets.window import depth_to_mm
 from cass.errors import InputError
@@ -33,13 +33,8 @@ from cass.inference.inputs import (
     object_input,
     resolve_intrinsics,
 )
-from cass.inference.pipeline import (
-    BOX_NEAR_M,
-    BOX_PERCENTILE,
-    Pipeline,
-    parse_refine,
-)
-from cass.inference.pipeline import auto_refine as default_auto_refine
+from cass.inference.pipeline import BOX_NEAR_M, BOX_PERCENTILE, Pipeline, parse_refine
+from cass.inference.pipeline import auto_refine as default_auto_refine  # (a parameter's name)
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
 from cass.inference.table import (
     choose_end,
@@ -49,11 +44,9 @@ from cass.inference.table import (
     touches,
 )
 
-__all__ = ["Estimator", "SkippedObjectWarning"]
+__all__ = ["Estimator", "SkippedObjectWarning", "UntrainedCategoryWarning"]
 
 KEYS = ("rgb", "choose", "points", "class_id")
-NOCS_IDS = frozenset(c.id for c in CATEGORIES)
-UNTRAINED = ".*of categories the model was not trained on"  # that warning's text, a regex
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
 # refine's ICP keeps the translation along its least-constrained direction when that is
 # constrained less than this fraction of the best (a laptop's hinge; refine_pose's
@@ -64,6 +57,10 @@ ICP_LOCK_WEAK = 0.35
 
 class SkippedObjectWarning(UserWarning):
     """An object was left out (e.g. too few depth points in its mask)."""
+
+
+class UntrainedCategoryWarning(SkippedObjectWarning):
+    """Objects of categories the model was not trained on were left out."""
 
 
 def _device(name: str) -> torch.device:
@@ -287,10 +284,10 @@ class Estimator:
                     f"detection {i}: mask is {mask.shape[1]}x{mask.shape[0]}, the frame {W}x{H}"
                 )
             if det.class_id not in self.class_ids:
-                if det.class_id not in NOCS_IDS:
+                if det.class_id not in IDS:
                     raise InputError(
                         f"detection {i}: class id {det.class_id} is not a NOCS class id "
-                        f"{sorted(NOCS_IDS)}"
+                        f"{sorted(IDS)}"
                     )
                 untrained.append(det.category)
                 masks.append(mask)  # not estimated, but still kept out of the table's ring
@@ -313,7 +310,7 @@ class Estimator:
                 f"{len(untrained)} detection(s) of categories the model was not trained on "
                 f"({', '.join(sorted(set(untrained)))}; it knows {', '.join(self.categories)}) "
                 "skipped",
-                SkippedObjectWarning,
+                UntrainedCategoryWarning,
                 stacklevel=3,
             )
         return dets, items, masks

@@ -22,7 +22,7 @@ from cass.atomic import atomic_write_text
 from cass.datasets.model_points import ModelPointSource
 from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
-from cass.inference.estimator import UNTRAINED, SkippedObjectWarning
+from cass.inference.estimator import UntrainedCategoryWarning
 from cass.inference.pipeline import PIPELINE_REVISION, Pipeline
 
 __all__ = ["infer_split", "result_name"]
@@ -159,7 +159,7 @@ def infer_split(
         with warnings.catch_warnings():
             # a model of some categories estimates those; the other objects stay unmatched
             # ground truth, which `cass evaluate --categories` leaves out
-            warnings.filterwarnings("ignore", UNTRAINED, SkippedObjectWarning)
+            warnings.simplefilter("ignore", UntrainedCategoryWarning)
             objects = estimator.predict(
                 record.color,
                 record.depth,

@@ -206,7 +206,8 @@ def choose_mug_end(
 ) -> tuple[np.ndarray, bool]:
     """The end-over-end choice for a mug lying on its side.
 
-    A mug's look-alike is the half turn about its own ``x`` axis, ``R @ diag(1, -1, -1)``,
+    A mug's look-alike is the half turn about its own ``x`` axis, ``R @ diag(1, -1, -1)``
+    (the turn ``model.flip_canonical`` trains with, :func:`cass.losses.view_canonical_flip`),
     which swaps its open and closed ends and keeps the handle on its side (the half turn
     about the table normal that :func:`choose_end` tries for bottles and cans would move
     the handle across). The pose whose reconstruction fits ``observed`` better
