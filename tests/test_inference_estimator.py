@@ -562,6 +562,54 @@ def test_joint_score_is_the_detection_score_times_the_pose_confidence(data, tmp_
         est.predict(*args, detections=dets, pipeline=Pipeline(score="best"))
 
 
+def test_border_inputs_reach_the_network_only_for_objects_near_the_image_edge(data, tmp_path):
+    from cass.datasets.crops import border_proximity, tight_box
+    from cass.training.checkpoint import init_from_checkpoint
+
+    torch.manual_seed(0)
+    base = ModelConfig.preset("tiny").to_dict() | {"pose_head": "dense"}
+    paths = {}
+    for name, extra in (("plain", {}), ("border", {"border_inputs": True})):
+        cfg = base | extra
+        net = CassNet(ModelConfig.from_dict(cfg))
+        if extra:  # the plain model's weights, widened; then weights on the border inputs
+            init_from_checkpoint(net, paths["plain"], list(CATEGORIES))
+            with torch.no_grad():
+                net.pose_head.translation[0].weight[:, -8:] = 0.5
+        paths[name] = tmp_path / f"{name}.pt"
+        save_checkpoint(
+            paths[name],
+            {
+                "model": net.state_dict(),
+                "model_config": cfg,
+                "categories": CATEGORIES,
+                "config": {"data": {"crop_size": 32}},
+            },
+        )
+    plain, border = (Estimator.from_checkpoint(paths[k], device="cpu") for k in ("plain", "border"))
+    raw = Pipeline(refine="none", table="none", box="recon")
+    near_seen = far_seen = 0
+    for record in NocsDataset(data, "test"):
+        dets = GtSegmenter()(record)
+        args = (record.color, record.depth, record.intrinsics)
+        for a, b, det in zip(
+            plain.predict(*args, detections=dets, pipeline=raw),
+            border.predict(*args, detections=dets, pipeline=raw),
+            dets,
+            strict=True,
+        ):
+            rows, cols = np.nonzero(det.mask)
+            near = border_proximity(rows, cols, det.mask.shape, tight_box(det.mask)).max() > 0
+            np.testing.assert_array_equal(a.recon, b.recon)  # the shape branch has no inputs
+            if near:
+                near_seen += 1
+                assert not np.allclose(a.t, b.t)
+            else:
+                far_seen += 1
+                np.testing.assert_allclose(a.t, b.t, atol=1e-6)
+    assert near_seen and far_seen
+
+
 def test_table_level_sets_objects_on_the_plane_and_none_leaves_them(data, model):
     from cass.inference.table import fit_table_plane
 
@@ -623,6 +671,49 @@ def test_table_snap_changes_lying_bottles_cans_and_mugs_and_turns_mugs_only(data
                 np.testing.assert_array_equal(sn.R, lv.R)
                 np.testing.assert_array_equal(sn.t, lv.t)
     assert checked > 0  # (the untrained model lays some bottles and cans down)
+
+
+def test_a_lying_mug_given_its_other_end_is_turned_back_by_the_snap(tmp_path, model, monkeypatch):
+    """The snap path on a rendered lying mug: the network's answer is replaced by each mug's
+    true pose and shape, the lying one turned to its other end (the half turn about its own
+    x axis, the error the network makes most); the default pipeline turns it back."""
+    from cass.datasets.model_points import ModelPointSource
+    from cass.geometry.rest_pose import tilt_from_table
+
+    root = tmp_path / "mugs"
+    cfg = GenerateConfig(
+        out=str(root), split="test", frames=1, seed=6, intrinsics=SMALL, categories="mug"
+    )
+    generate(cfg, progress=False)
+    ds = NocsDataset(root, "test")
+    record = ds[0]
+    T = record.T_cam_obj
+    tilt = tilt_from_table(T[:, :3, :3], record.class_ids)
+    assert np.round(tilt).tolist() == [0.0, 90.0] and record.handle_visibility.all()
+    clouds = ModelPointSource(root, "test", ds.kind)
+    dets = GtSegmenter()(record)
+    rows = [int(np.flatnonzero(record.instance_ids == d.instance_id)[0]) for d in dets]
+    wrong = np.diag([1.0, -1.0, -1.0])  # the lying mug's other end
+
+    def network(items):
+        R = np.stack([T[r, :3, :3] @ (wrong if tilt[r] > 45 else np.eye(3)) for r in rows])
+        recon = [clouds.metric_points(record, r) for r in rows]
+        m = min(len(c) for c in recon)
+        return {
+            "R": R.astype(np.float32),
+            "t": np.stack([T[r, :3, 3] for r in rows]).astype(np.float32),
+            "recon": np.stack([c[:m] for c in recon]),
+            "confidence": np.ones(len(rows), np.float32),
+        }
+
+    est = Estimator.from_checkpoint(model, device="cpu")
+    monkeypatch.setattr(est, "_run", network)
+    args = (record.color, record.depth, record.intrinsics)
+    for obj, r in zip(est.predict(*args, detections=dets), rows, strict=True):
+        angle = np.degrees(np.arccos(np.clip((np.trace(obj.R.T @ T[r, :3, :3]) - 1) / 2, -1, 1)))
+        assert obj.rest == ("lying" if tilt[r] > 45 else "standing")
+        assert obj.flipped == (tilt[r] > 45)
+        assert angle < 5, (obj.rest, angle)
 
 
 def test_grown_boxes_hold_the_observed_points_and_keep_the_reconstruction_in_place(data, model):

@@ -11,10 +11,16 @@ import pytest
 import torch
 from scipy.spatial import cKDTree
 
-from cass.categories import is_symmetric
+from cass.categories import by_name, is_symmetric
 from cass.datasets import instance_cache
 from cass.datasets.augment import AugmentConfig
-from cass.datasets.crops import crop_coords, square_box, window_box
+from cass.datasets.crops import (
+    border_proximity,
+    crop_coords,
+    square_box,
+    tight_box,
+    window_box,
+)
 from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.instance_cache import build_instance_cache
 from cass.datasets.instances import InstanceDataset, collate_instances
@@ -88,6 +94,7 @@ def test_item_shapes_and_dtypes(ds):
         "rgb": ((3, 64, 64), torch.float32),
         "choose": ((200,), torch.int64),
         "points": ((200, 3), torch.float32),
+        "border": ((200, 4), torch.float32),
         "class_id": ((), torch.int64),
         "model_points": ((300, 3), torch.float32),
         "R": ((3, 3), torch.float32),
@@ -128,6 +135,31 @@ def test_points_are_the_masked_depth_and_choose_their_crop_pixels(ds, records):
         assert distinct == min(len(ref), 200)  # without replacement when enough, else padded
         v, u = crop_coords(rows, cols, item["bbox"].numpy(), 64)
         np.testing.assert_array_equal(item["choose"].numpy(), v * 64 + u)
+        tight = tight_box(rec.mask == int(item["instance_id"]))
+        near = border_proximity(rows, cols, rec.depth.shape, tight)
+        np.testing.assert_array_equal(item["border"].numpy(), near)
+
+
+def test_border_proximity_by_hand():
+    # a 10 x 20 image; an object whose longer box side is 8 px, so the ramp is 2 px long
+    tight = np.array([2, 3, 6, 11])
+    rows = np.array([0, 1, 2, 5, 9, 4])
+    cols = np.array([10, 0, 19, 18, 10, 5])
+    near = border_proximity(rows, cols, (10, 20), tight)
+    expect = [
+        [1.0, 0.0, 0.0, 0.0],  # on the top row
+        [0.5, 1.0, 0.0, 0.0],  # 1 px below the top edge, on the left column
+        [0.0, 0.0, 0.0, 1.0],  # on the right column
+        [0.0, 0.0, 0.0, 0.5],  # 1 px from the right edge
+        [0.0, 0.0, 1.0, 0.0],  # on the bottom row
+        [0.0, 0.0, 0.0, 0.0],  # inside
+    ]
+    np.testing.assert_array_equal(near, np.array(expect, np.float32))
+    assert near.dtype == np.float32
+    # a wider reach sees farther: 2 px from the left edge at reach 0.5 (4 px) is 0.5
+    np.testing.assert_allclose(
+        border_proximity([5], [2], (10, 20), tight, reach=0.5), [[0, 0.5, 0, 0]]
+    )
 
 
 def test_choose_picks_the_colour_of_each_point(root, records):
@@ -520,3 +552,11 @@ def test_rotations_and_tilts_from_the_cache_and_the_frames_agree(root, tmp_path,
     assert lying.any() and (~lying).any()
     np.testing.assert_allclose(tilts[lying], 90, atol=1e-3)
     np.testing.assert_allclose(tilts[~lying], 0, atol=1e-3)
+    # a selection of categories reads each frame's normal from all its instances: the
+    # same tilts as for the full set. These cans lie, each the only can of its frame; from
+    # the cans alone, each one's own axis would be the normal and it would stand
+    cans = InstanceDataset(root, "train", cache="off", categories=["can"], **KW)
+    keep = ds.class_ids == by_name("can").id
+    assert 0 < len(cans) == keep.sum()
+    np.testing.assert_array_equal(cans.tilts(), tilts[keep])
+    assert (cans.tilts() > 45).all()

@@ -24,6 +24,7 @@ VARIANTS = [
     {"pose_head": "dense"},
     {"pose_head": "dense", "no_dm": True, "geo_pool": "max"},
     {"pose_head": "dense", "dense_pixels": True},
+    {"pose_head": "dense", "dense_pixels": True, "border_inputs": True},
     {"rgbd_pool": "mean+max"},
 ]
 VARIANT_IDS = [
@@ -33,6 +34,7 @@ VARIANT_IDS = [
     "dense",
     "dense_no_dm_max",
     "dense_pixels",
+    "dense_border",
     "rgbd_mean+max",
 ]
 
@@ -406,6 +408,34 @@ def _dense_inputs(net, b):
     # dense_pixels: the pose CNN's own features at each point's pixel
     pixels = gather_pixels(net.pho_feature.cnn(b["rgb"]), b["choose"])
     return torch.cat(feats, 1), per_point, b["class_id"], pixels if net.cfg.dense_pixels else None
+
+
+def test_border_inputs_give_each_vote_its_own_and_the_objects_nearest_edges():
+    from cass.models.cass_net import _border_features
+
+    net = tiny(pose_head="dense", border_inputs=True)
+    b = batch_for(net, B=2, S=32)
+    P = b["points"].shape[1]
+    b["border"] = torch.zeros(2, P, 4)
+    b["border"][0, 3] = torch.tensor([0.0, 0.5, 0.0, 0.0])  # one point near the left edge
+    b["border"][0, 7] = torch.tensor([0.0, 0.25, 0.0, 1.0])  # one on the right edge
+    feats = _border_features(b)
+    assert feats.shape == (2, 8, P)
+    torch.testing.assert_close(feats[:, :4], b["border"].transpose(1, 2))
+    # every vote of row 0 sees the object's maximum per edge; row 1 is far from every edge
+    torch.testing.assert_close(
+        feats[0, 4:], torch.tensor([0.0, 0.5, 0.0, 1.0])[:, None].expand(4, P)
+    )
+    assert not feats[1].any()
+    net.eval()
+    before = net.predict(b)
+    b["border"][1, 0, 2] = 1.0  # only row 1 changes
+    after = net.predict(b)
+    torch.testing.assert_close(after["R"][0], before["R"][0])
+    assert not torch.allclose(after["t"][1], before["t"][1])
+    del b["border"]
+    with pytest.raises(InputError, match="missing key 'border'.*border_inputs"):
+        net.predict(b)
 
 
 def test_dense_loss_is_the_confidence_weighted_vote_loss():

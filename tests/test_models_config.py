@@ -74,6 +74,12 @@ def test_bad_values_name_the_key(key, value, expected):
         ModelConfig.from_dict({key: value})
 
 
+def test_border_inputs_need_the_dense_head():
+    with pytest.raises(InputError, match=r"'border_inputs'.*pose_head 'dense', got 'global'"):
+        ModelConfig.from_dict({"border_inputs": True})
+    assert ModelConfig.from_dict({"border_inputs": True, "pose_head": "dense"}).border_inputs
+
+
 def test_dense_pixels_needs_the_dense_head():
     with pytest.raises(InputError, match=r"'dense_pixels'.*pose_head 'dense', got 'global'"):
         ModelConfig.from_dict({"dense_pixels": True})

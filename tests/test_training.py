@@ -212,14 +212,23 @@ def _save_with_config(path, net) -> None:
     save_checkpoint(path, ckpt)
 
 
-def test_init_widens_a_head_given_new_inputs_without_changing_its_output(tmp_path):
+@pytest.mark.parametrize(
+    ("before", "after"),
+    [
+        ({}, {"dense_pixels": True}),
+        ({"dense_pixels": True}, {"dense_pixels": True, "border_inputs": True}),
+        ({}, {"dense_pixels": True, "border_inputs": True}),  # both at once, in their order
+    ],
+    ids=["pixels", "border_after_pixels", "pixels_and_border"],
+)
+def test_init_widens_a_head_given_new_inputs_without_changing_its_output(tmp_path, before, after):
     from cass.models import CassNet, example_batch
 
     torch.manual_seed(0)
-    old = CassNet(ModelConfig.tiny(pose_head="dense"))
+    old = CassNet(ModelConfig.tiny(pose_head="dense", **before))
     path = tmp_path / "geometry_votes.pt"
     _save_with_config(path, old)
-    new = CassNet(ModelConfig.tiny(pose_head="dense", dense_pixels=True))
+    new = CassNet(ModelConfig.tiny(pose_head="dense", **after))
     warm = init_from_checkpoint(new, path, list(NAMES))
     firsts = [f"pose_head.{b}.0.weight" for b in ("confidence", "rotation", "translation")]
     assert sorted(warm["widened"]) == firsts and warm["skipped"] == []
@@ -267,8 +276,14 @@ def test_init_widens_the_rgbd_latent_heads_for_mean_plus_max_without_changing_th
             {"pose_head": "dense", "dense_pixels": True, "geo_pool": "mean+max"},
             ["pose_head.confidence.0.", "pose_head.rotation.0."],
         ),
+        # pixel features go before the border ones, so the border columns would shift
+        (
+            {"pose_head": "dense", "border_inputs": True},
+            {"pose_head": "dense", "border_inputs": True, "dense_pixels": True},
+            ["pose_head.confidence.0.", "pose_head.translation.0."],
+        ),
     ],
-    ids=["max_to_mean+max", "no_cass_to_full", "pixels_then_geo_mean+max"],
+    ids=["max_to_mean+max", "no_cass_to_full", "pixels_then_geo_mean+max", "border_then_pixels"],
 )
 def test_init_restarts_layers_whose_new_inputs_are_not_appended(tmp_path, before, after, layers):
     from cass.models import CassNet

@@ -26,7 +26,13 @@ __all__ = [
     "crop_resize",
     "crop_coords",
     "choose_indices",
+    "border_proximity",
+    "BORDER_REACH",
 ]
+
+#: how far from an image edge :func:`border_proximity` still sees it, in units of the
+#: object's longer box side
+BORDER_REACH = 0.25
 
 
 def tight_box(mask: np.ndarray) -> np.ndarray:
@@ -163,3 +169,37 @@ def choose_indices(rows: np.ndarray, cols: np.ndarray, box: np.ndarray, size: in
     """
     v, u = crop_coords(rows, cols, box, size)
     return v * size + u
+
+
+def border_proximity(
+    rows: np.ndarray,
+    cols: np.ndarray,
+    image_size: tuple[int, int],
+    tight: np.ndarray,
+    reach: float = BORDER_REACH,
+) -> np.ndarray:
+    """How close each pixel is to each image edge, relative to its object's size.
+
+    The crop is moved inside the image (:func:`square_box`), so nothing in it says where
+    the image ends; an object cut by the border looks like a smaller, whole one. This is
+    that missing input: for the top, left, bottom and right edges,
+    ``max(0, 1 - d / (reach * side))`` with ``d`` the pixels between the pixel and that edge
+    (0 on the edge row or column) and ``side`` the longer side of the object's tight box.
+    It is 1 on the edge and 0 from ``reach * side`` inwards, so an object well inside the
+    image gets all zeros.
+
+    Args:
+        rows, cols: ``(N,)`` frame pixel coordinates.
+        image_size: ``(H, W)``.
+        tight: ``(4,)`` the object's tight mask box ``(y1, x1, y2, x2)``.
+        reach: the distance of the ramp, in units of ``side``.
+
+    Returns:
+        ``(N, 4)`` float32 in ``[0, 1]``, columns top, left, bottom, right.
+    """
+    H, W = image_size
+    r = np.asarray(rows, np.float64)
+    c = np.asarray(cols, np.float64)
+    side = float(max(tight[2] - tight[0], tight[3] - tight[1], 1))
+    d = np.stack([r, c, H - 1 - r, W - 1 - c], axis=-1)
+    return np.clip(1.0 - d / (reach * side), 0.0, 1.0).astype(np.float32)

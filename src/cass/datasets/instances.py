@@ -240,8 +240,13 @@ class InstanceDataset(Dataset):
     def rotations(self) -> np.ndarray:
         """The items' ground-truth rotations ``(N, 3, 3)``, camera <- canonical (from the
         cache's small arrays, or by decoding each frame once)."""
-        ix, out = self.index, np.empty((len(self), 3, 3))
-        for i, e in enumerate(self._entries):
+        return self._rotations(self._entries)
+
+    def _rotations(self, entries: np.ndarray) -> np.ndarray:
+        """``(len(entries), 3, 3)`` rotations of index entries with depth pixels, in frame
+        order."""
+        ix, out = self.index, np.empty((len(entries), 3, 3))
+        for i, e in enumerate(entries):
             frame, row = int(ix.frame[e]), int(ix.row[e])
             if self.cache is not None:
                 out[i] = self.cache.rotation(frame, row)
@@ -253,14 +258,19 @@ class InstanceDataset(Dataset):
 
     def tilts(self) -> np.ndarray:
         """``(N,)`` degrees between each item's ``y`` axis and its frame's table normal
-        (:func:`~cass.geometry.rest_pose.tilt_from_table` over the frame's items, with
-        their class ids)."""
-        R, frames, classes = self.rotations(), self.index.frame[self._entries], self.class_ids
-        out = np.empty(len(self))
+        (:func:`~cass.geometry.rest_pose.tilt_from_table` with class ids). The normal comes
+        from all of the frame's instances with depth pixels, also those of unselected
+        categories or with too few points, so a model of lying categories only still has
+        the frame's bowls, cameras and laptops to read it from."""
+        ix = self.index
+        frames = ix.frame[self._entries]
+        peers = np.flatnonzero(np.isin(ix.frame, np.unique(frames)) & (ix.n_valid > 0))
+        R, peer_frames = self._rotations(peers), ix.frame[peers]
+        tilt = np.full(len(ix), np.nan)
         for f in np.unique(frames):
-            here = frames == f
-            out[here] = tilt_from_table(R[here], classes[here])
-        return out
+            here = peer_frames == f
+            tilt[peers[here]] = tilt_from_table(R[here], ix.class_id[peers[here]])
+        return tilt[self._entries]
 
     def window(self, index: int) -> InstanceWindow:
         """The :class:`InstanceWindow` of item ``index`` (cache or frame, as items use)."""

@@ -17,7 +17,9 @@ Steps:
 4. their points, back-projected exactly as :func:`cass.geometry.projection.backproject`
    does (then moved along their rays by depth noise when augmenting);
 5. the crop resized to ``S x S`` (colour-jittered when augmenting), normalised with the
-   CASS release's mean and std; ``choose`` maps each point to its crop pixel.
+   CASS release's mean and std; ``choose`` maps each point to its crop pixel, ``border``
+   says how near its pixel is to each image edge
+   (:func:`~cass.datasets.crops.border_proximity`).
 """
 
 from __future__ import annotations
@@ -29,7 +31,13 @@ import torch
 
 from cass.categories import is_symmetric
 from cass.datasets.augment import AugmentConfig, depth_noise, jitter_color, jitter_crop, morph_mask
-from cass.datasets.crops import choose_indices, crop_resize, intersect_boxes, square_box
+from cass.datasets.crops import (
+    border_proximity,
+    choose_indices,
+    crop_resize,
+    intersect_boxes,
+    square_box,
+)
 from cass.datasets.window import InstanceWindow
 from cass.errors import InputError
 
@@ -111,9 +119,11 @@ def make_item(
         A dict of torch tensors (``S = spec.crop_size``, ``P = spec.n_points``,
         ``M = spec.n_model_points``): ``rgb (3, S, S)`` float32, ``choose (P,)`` int64,
         ``points (P, 3)`` float32 camera frame (m), ``model_points (M, 3)`` float32
-        canonical (m), ``R (3, 3)``, ``t (3,)``, ``size (3,)`` float32, ``class_id ()``
-        int64, ``symmetric ()`` bool, ``instance_id ()`` int64, ``bbox (4,)`` int64 crop box
-        ``(y1, x1, y2, x2)`` in frame pixels; and ``frame``, a str.
+        canonical (m), ``border (P, 4)`` float32 (each point's nearness to the image's
+        top, left, bottom and right edges), ``R (3, 3)``, ``t (3,)``, ``size (3,)``
+        float32, ``class_id ()`` int64, ``symmetric ()`` bool, ``instance_id ()`` int64,
+        ``bbox (4,)`` int64 crop box ``(y1, x1, y2, x2)`` in frame pixels; and ``frame``,
+        a str.
     """
 
     def rng(step: int) -> np.random.Generator:
@@ -157,6 +167,7 @@ def make_item(
     if aug is not None and aug.depth_noise:
         points = depth_noise(points, aug, rng(_DEPTH))
     choose = choose_indices(fr, fc, box, S)
+    border = border_proximity(fr, fc, window.image_size, window.tight)
 
     rgb = crop_resize(window.color, box - offset, S).astype(np.float32) / np.float32(255.0)
     if aug is not None and aug.color:
@@ -167,6 +178,7 @@ def make_item(
         "rgb": torch.from_numpy(normalize_rgb(rgb)),
         "choose": torch.from_numpy(choose.astype(np.int64)),
         "points": torch.from_numpy(points.astype(np.float32)),
+        "border": torch.from_numpy(border),
         "class_id": torch.tensor(window.class_id, dtype=torch.int64),
         "model_points": torch.from_numpy(np.ascontiguousarray(model, np.float32)),
         "R": torch.from_numpy(window.R.astype(np.float32)),

@@ -47,6 +47,7 @@ from cass.inference.table import (
 __all__ = ["Estimator", "SkippedObjectWarning", "UntrainedCategoryWarning"]
 
 KEYS = ("rgb", "choose", "points", "class_id")
+BORDER_KEYS = (*KEYS, "border")  # a model with model.border_inputs
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
 # refine's ICP keeps the translation along its least-constrained direction when that is
 # constrained less than this fraction of the best (a laptop's hinge; refine_pose's
@@ -317,7 +318,8 @@ class Estimator:
 
     @torch.no_grad()
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
-        batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
+        keys = BORDER_KEYS if self.net.cfg.border_inputs else KEYS
+        batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in keys}
         out = self.net.predict(batch)
         return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "confidence")}
 

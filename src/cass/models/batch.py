@@ -10,6 +10,8 @@ key                       shape, dtype    meaning
 ``rgb``                   (B, 3, H, W) f  colour crop, normalised (mean/std)
 ``choose``                (B, P) long     flat pixel index ``row * W + col`` of each point
 ``points``                (B, P, 3) f     observed points, camera frame, metres, not centred
+``border``                (B, P, 4) f     each point's nearness to the 4 image edges (only
+                                          ``model.border_inputs``; ``datasets.crops``)
 ``class_id``              (B,) long       NOCS class id 1..6 (``cass.categories``)
 ``model_points``          (B, M, 3) f     the instance's canonical metric cloud X*_3D
 ``R``                     (B, 3, 3) f     ground-truth rotation, object to camera
@@ -57,6 +59,7 @@ _SPEC: dict[str, tuple[tuple[str, ...], str]] = {
     "rgb": (("B", "3", "H", "W"), _FLOAT),
     "choose": (("B", "P"), _LONG),
     "points": (("B", "P", "3"), _FLOAT),
+    "border": (("B", "P", "4"), _FLOAT),
     "class_id": (("B",), _LONG),
     "model_points": (("B", "M", "3"), _FLOAT),
     "R": (("B", "3", "3"), _FLOAT),
@@ -202,6 +205,9 @@ def example_batch(
         "symmetric": symmetric,
         "shapes": _random_shapes(B3, M, g),
         "shape_class_id": torch.randint(1, cfg.num_classes + 1, (B3,), generator=g),
+        # drawn last so that the other keys stay as they were before it existed; about
+        # a fifth of the entries near an edge (> 0), the rest 0
+        "border": (5 * torch.rand(B, P, 4, generator=g, dtype=torch.float64) - 4).clamp(0, 1),
     }
     out = {}
     for k, v in batch.items():

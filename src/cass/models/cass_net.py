@@ -55,6 +55,9 @@ class _Pose(NamedTuple):
     votes: DenseOutput | None = None  # dense head: R (B,S,3,3), t (B,S,3), confidence (B,S)
 
 
+# border_inputs: each vote's own 4 image-edge features, then the object's maximum of each
+BORDER_DIM = 8
+
 # model points (a random subset) in each dense vote's L_pose: ADD-S compares B * S * M^2
 # pairs, 16 * 64 * 500^2 = 256M at the cpu preset's batch with all M = 500
 _DENSE_LOSS_POINTS = 100
@@ -110,7 +113,13 @@ class CassNet(nn.Module):
         if cfg.pose_head == "dense":
             pixel_dim = cfg.pose_pho_channels if cfg.dense_pixels else 0
             self.pose_head = DensePoseHead(
-                cfg.feature_dims, n, cfg.pose_hidden, cfg.num_classes, cfg.rotation, pixel_dim
+                cfg.feature_dims,
+                n,
+                cfg.pose_hidden,
+                cfg.num_classes,
+                cfg.rotation,
+                pixel_dim,
+                BORDER_DIM if cfg.border_inputs else 0,
             )
         else:
             self.pose_head = PoseHead(
@@ -176,19 +185,22 @@ class CassNet(nn.Module):
         Only the switches whose new inputs come *after* the old ones qualify, so a warm
         start can keep the old columns and zero the rest
         (:func:`cass.training.checkpoint.init_from_checkpoint`): ``dense_pixels`` turned on
-        (the pixel features go last in each vote) and a mean-pooled RGB-D encoder turned
-        ``mean+max`` (the max goes after the mean). Any other width change (``no_cass``,
+        (the pixel features go last in each vote), ``border_inputs`` turned on (the edge
+        features go after them) and a mean-pooled RGB-D encoder turned ``mean+max`` (the
+        max goes after the mean). Any other width change (``no_cass``,
         ``geo_pool``, CNN widths) moves or reorders inputs, and those layers start afresh.
 
         Returns:
             State-dict names of the weights (dim 1 = input channels).
         """
         cfg, names = self.cfg, []
-        if cfg.dense_pixels and not old.dense_pixels and old.pose_head == "dense":
-            if old.feature_dims == cfg.feature_dims:
-                names += [
-                    f"pose_head.{b}.0.weight" for b in ("confidence", "rotation", "translation")
-                ]
+        # the old head's inputs must be a prefix of the new one's: pixels can only be added
+        # where the old head had no border inputs
+        widened = (cfg.dense_pixels and not old.dense_pixels and not old.border_inputs) or (
+            cfg.border_inputs and not old.border_inputs and cfg.dense_pixels == old.dense_pixels
+        )
+        if widened and old.pose_head == "dense" and old.feature_dims == cfg.feature_dims:
+            names += [f"pose_head.{b}.0.weight" for b in ("confidence", "rotation", "translation")]
         if cfg.rgbd_pooling == "mean+max" and old.rgbd_pooling == "mean":
             names += ["rgbd_encoder.head.mu.weight", "rgbd_encoder.head.logvar.weight"]
         return names
@@ -340,11 +352,17 @@ class CassNet(nn.Module):
         if not isinstance(self.pose_head, DensePoseHead):
             head = self.pose_head(features, batch["class_id"])
             return _Pose(head.R, centroid + head.offset)
+        border = _border_features(batch) if self.cfg.border_inputs else None
         if self.pose_head.training and self.cfg.dense_points < points.shape[1]:
             pick = torch.randperm(points.shape[1], device=points.device)[: self.cfg.dense_points]
             points, per_point, pixels = points[:, pick], per_point[:, :, pick], pixels[:, :, pick]
+            border = None if border is None else border[:, :, pick]
         votes = self.pose_head(
-            features, per_point, batch["class_id"], pixels if self.cfg.dense_pixels else None
+            features,
+            per_point,
+            batch["class_id"],
+            pixels if self.cfg.dense_pixels else None,
+            border,
         )
         votes = votes._replace(offset=points + votes.offset)  # translation of each vote
         best = votes.confidence.argmax(dim=1)
@@ -422,6 +440,18 @@ class CassNet(nn.Module):
             "code": rgbd.mu,
             "confidence": confidence,
         }
+
+
+def _border_features(batch: dict[str, Tensor]) -> Tensor:
+    """``(B, 8, P)``: each point's ``border`` and, for every point, the object's maximum."""
+    if "border" not in batch:
+        raise InputError(
+            "batch is missing key 'border' (model.border_inputs is on); build items with "
+            f"cass.datasets.item.make_item; it has {sorted(batch)}"
+        )
+    check_batch(batch, ("points", "border"))
+    own = batch["border"].transpose(1, 2).to(batch["points"].dtype)  # (B, 4, P)
+    return torch.cat([own, own.amax(dim=2, keepdim=True).expand_as(own)], dim=1)
 
 
 def _check_stage(stage: int) -> None:

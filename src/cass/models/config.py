@@ -114,6 +114,14 @@ class ModelConfig:
             new input columns at zero). Continuing the session-8 bundled model with it for
             2,500 iterations raised all eight test APs of the default pipeline (10°10cm
             67.4 to 70.5); the extra iterations were not separated from it (README).
+        border_inputs: with ``pose_head: dense``, each vote also sees how near its pixel
+            is to each image edge and how near the object comes to each
+            (``batch["border"]``, :func:`cass.datasets.crops.border_proximity`, and its
+            maximum over the points; 8 inputs, our addition, false by default). The crop is
+            moved inside the image, so without them an object cut by the border looks like
+            a smaller whole one; the cut third of the test objects held most of the IoU
+            misses. A checkpoint without them warm-starts one with them unchanged (their
+            weights start at zero, and are 0 for an object away from every edge).
         dense_points: votes trained per instance (a random subset of the observed points,
             to bound the cost); inference uses every observed point.
         confidence_weight: ``w`` of the dense head's ``- w * log c`` term (DenseFusion
@@ -181,6 +189,7 @@ class ModelConfig:
     rotation: str = "quaternion"
     pose_head: str = "global"
     dense_pixels: bool = False
+    border_inputs: bool = False
     dense_points: int = 64
     confidence_weight: float = 0.015
     num_classes: int = 6
@@ -247,6 +256,11 @@ class ModelConfig:
             raise InputError(
                 "model config key 'dense_pixels': per-pixel features feed the dense head's "
                 f"votes; it needs pose_head 'dense', got {self.pose_head!r}"
+            )
+        if self.border_inputs and self.pose_head != "dense":
+            raise InputError(
+                "model config key 'border_inputs': the image-edge inputs feed the dense "
+                f"head's votes; it needs pose_head 'dense', got {self.pose_head!r}"
             )
         for name in (
             "kl_weight",

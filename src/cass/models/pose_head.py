@@ -143,11 +143,12 @@ class PoseHead(nn.Module):
 class DensePoseHead(nn.Module):
     """DenseFusion-style per-point votes: a rotation, an offset and a confidence per point.
 
-    Each point's input is its own per-point feature, the instance's global feature and,
-    with ``pixel_dim > 0``, the colour feature of the point's pixel, concatenated in this
-    order (new inputs go last, so a head trained without them widens with zero weights and
-    predicts the same); three branches of 1x1 convolutions (as :class:`PoseHead`'s) give one
-    prediction per class and the row's class selects its own.
+    Each point's input is its own per-point feature, the instance's global feature, with
+    ``pixel_dim > 0`` the colour feature of the point's pixel and with ``border_dim > 0``
+    its image-edge features, concatenated in this order (new inputs go last, so a head
+    trained without them widens with zero weights and predicts the same); three branches
+    of 1x1 convolutions (as :class:`PoseHead`'s) give one prediction per class and the
+    row's class selects its own.
 
     Args:
         in_dim: F, the global feature width (``ModelConfig.feature_dims``).
@@ -156,11 +157,12 @@ class DensePoseHead(nn.Module):
         num_classes: K; class ids are ``1..K``.
         rotation: ``"quaternion"`` or ``"6d"``.
         pixel_dim: D, the per-pixel colour feature width (0: none).
+        border_dim: E, the per-point image-edge feature width (0: none).
 
     Shapes:
-        ``forward(features, point_features, class_id, pixel_features)``: ``(B, F)``,
-        ``(B, C, S)``, ``(B,)`` long, ``(B, D, S)`` or ``None`` -> :class:`DenseOutput`
-        with ``(B, S, 3, 3)``, ``(B, S, 3)``, ``(B, S)``.
+        ``forward(features, point_features, class_id, pixel_features, border_features)``:
+        ``(B, F)``, ``(B, C, S)``, ``(B,)`` long, ``(B, D, S)`` or ``None``, ``(B, E, S)``
+        or ``None`` -> :class:`DenseOutput` with ``(B, S, 3, 3)``, ``(B, S, 3)``, ``(B, S)``.
     """
 
     def __init__(
@@ -171,6 +173,7 @@ class DensePoseHead(nn.Module):
         num_classes: int,
         rotation: str = "quaternion",
         pixel_dim: int = 0,
+        border_dim: int = 0,
     ) -> None:
         super().__init__()
         if rotation not in ROTATIONS:
@@ -178,9 +181,10 @@ class DensePoseHead(nn.Module):
                 f"DensePoseHead rotation: expected one of {list(ROTATIONS)}, got {rotation!r}"
             )
         self.in_dim, self.point_dim, self.pixel_dim = int(in_dim), int(point_dim), int(pixel_dim)
+        self.border_dim = int(border_dim)
         self.num_classes = int(num_classes)
         self.representation = rotation
-        width = self.in_dim + self.point_dim + self.pixel_dim
+        width = self.in_dim + self.point_dim + self.pixel_dim + self.border_dim
         self.rotation = _branch(width, hidden, _WIDTH[rotation] * num_classes)
         self.translation = _branch(width, hidden, 3 * num_classes)
         self.confidence = _branch(width, hidden, num_classes)
@@ -191,6 +195,7 @@ class DensePoseHead(nn.Module):
         point_features: Tensor,
         class_id: Tensor,
         pixel_features: Tensor | None = None,
+        border_features: Tensor | None = None,
     ) -> DenseOutput:
         """Every point's vote for its row's class.
 
@@ -200,6 +205,8 @@ class DensePoseHead(nn.Module):
             class_id: ``(B,)`` long class ids in ``1..num_classes``.
             pixel_features: ``(B, D, S)`` the colour features of the points' pixels;
                 required when ``pixel_dim > 0``, refused otherwise.
+            border_features: ``(B, E, S)`` the points' image-edge features; required when
+                ``border_dim > 0``, refused otherwise.
 
         Returns:
             :class:`DenseOutput`.
@@ -222,14 +229,19 @@ class DensePoseHead(nn.Module):
         _check_class_id(class_id, B, self.num_classes)
         S = point_features.shape[2]
         parts = [point_features, features.unsqueeze(2).expand(-1, -1, S)]
-        if self.pixel_dim or pixel_features is not None:
-            if pixel_features is None or tuple(pixel_features.shape) != (B, self.pixel_dim, S):
-                got = None if pixel_features is None else tuple(pixel_features.shape)
+        for name, width, extra in (
+            ("pixel", self.pixel_dim, pixel_features),
+            ("border", self.border_dim, border_features),
+        ):
+            if not width and extra is None:
+                continue
+            if extra is None or tuple(extra.shape) != (B, width, S):
+                got = None if extra is None else tuple(extra.shape)
                 raise InputError(
-                    f"DensePoseHead: expected pixel features of shape ({B}, {self.pixel_dim}, "
-                    f"{S}) (pixel_dim {self.pixel_dim}), got {got}"
+                    f"DensePoseHead: expected {name} features of shape ({B}, {width}, {S}) "
+                    f"({name}_dim {width}), got {got}"
                 )
-            parts.append(pixel_features)
+            parts.append(extra)
         x = torch.cat(parts, dim=1)
         rows = torch.arange(B, device=features.device)
         k = class_id - 1
