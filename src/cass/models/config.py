@@ -122,6 +122,9 @@ class ModelConfig:
             a smaller whole one; the cut third of the test objects held most of the IoU
             misses. A checkpoint without them warm-starts one with them unchanged (their
             weights start at zero, and are 0 for an object away from every edge).
+            Measured: continuing the bundled model's stage 2 with them for 1,500
+            iterations did no better than the same run without them, on val or on the cut
+            objects (README); not bundled, and not tried from scratch.
         dense_points: votes trained per instance (a random subset of the observed points,
             to bound the cost); inference uses every observed point.
         confidence_weight: ``w`` of the dense head's ``- w * log c`` term (DenseFusion
