@@ -149,6 +149,7 @@ def test_real_batches_match_the_interface_and_are_the_same_with_workers(real):
         "rgb": ((4, 3, 32, 32), torch.float32),
         "choose": ((4, 64), torch.int64),
         "points": ((4, 64, 3), torch.float32),
+        "border": ((4, 64, 4), torch.float32),
         "class_id": ((4,), torch.int64),
         "model_points": ((4, 96, 3), torch.float32),
         "R": ((4, 3, 3), torch.float32),

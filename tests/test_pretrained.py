@@ -53,10 +53,13 @@ def test_bundled_model_estimates_plausible_poses(frame):
 def test_cpu_dense_config_trains_the_bundled_models_architecture():
     from pathlib import Path
 
+    from cass.models import ModelConfig
     from cass.training.checkpoint import load_checkpoint
     from cass.training.config import load_config
     from cass.training.trainer import build_model
 
     config = Path(__file__).parents[1] / "configs" / "cpu_dense.yaml"
     _, model_config = build_model(load_config(config, ["data.root=unused"]))
-    assert model_config == load_checkpoint(model_path())["model_config"]
+    # as configs: keys added since the bundled model was saved take their defaults
+    bundled = ModelConfig.from_dict(load_checkpoint(model_path())["model_config"])
+    assert ModelConfig.from_dict(model_config) == bundled
