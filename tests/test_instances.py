@@ -553,8 +553,8 @@ def test_rotations_and_tilts_from_the_cache_and_the_frames_agree(root, tmp_path,
     np.testing.assert_allclose(tilts[lying], 90, atol=1e-3)
     np.testing.assert_allclose(tilts[~lying], 0, atol=1e-3)
     # a selection of categories reads each frame's normal from all its instances: the
-    # same tilts as for the full set. These cans lie, each the only can of its frame; from
-    # the cans alone, each one's own axis would be the normal and it would stand
+    # same tilts as for the full set. These cans all lie; read from the cans alone (as
+    # before), every one of them stood
     cans = InstanceDataset(root, "train", cache="off", categories=["can"], **KW)
     keep = ds.class_ids == by_name("can").id
     assert 0 < len(cans) == keep.sum()
