@@ -563,7 +563,7 @@ def test_joint_score_is_the_detection_score_times_the_pose_confidence(data, tmp_
 
 
 def test_border_inputs_reach_the_network_only_for_objects_near_the_image_edge(data, tmp_path):
-    from cass.datasets.crops import border_proximity, tight_box
+    from cass.datasets.window import depth_to_mm
     from cass.training.checkpoint import init_from_checkpoint
 
     torch.manual_seed(0)
@@ -592,14 +592,18 @@ def test_border_inputs_reach_the_network_only_for_objects_near_the_image_edge(da
     for record in NocsDataset(data, "test"):
         dets = GtSegmenter()(record)
         args = (record.color, record.depth, record.intrinsics)
-        for a, b, det in zip(
-            plain.predict(*args, detections=dets, pipeline=raw),
-            border.predict(*args, detections=dets, pipeline=raw),
-            dets,
-            strict=True,
+        for i, (a, b, det) in enumerate(
+            zip(
+                plain.predict(*args, detections=dets, pipeline=raw),
+                border.predict(*args, detections=dets, pipeline=raw),
+                dets,
+                strict=True,
+            )
         ):
-            rows, cols = np.nonzero(det.mask)
-            near = border_proximity(rows, cols, det.mask.shape, tight_box(det.mask)).max() > 0
+            # the input predict builds for this object (seed 0 + its index)
+            depth_mm, K = depth_to_mm(record.depth), record.intrinsics.K
+            item = object_input(record.color, depth_mm, det.mask, K, det.class_id, border.spec, i)
+            near = bool(item["border"].max() > 0)
             np.testing.assert_array_equal(a.recon, b.recon)  # the shape branch has no inputs
             if near:
                 near_seen += 1

@@ -282,8 +282,25 @@ def test_init_widens_the_rgbd_latent_heads_for_mean_plus_max_without_changing_th
             {"pose_head": "dense", "border_inputs": True, "dense_pixels": True},
             ["pose_head.confidence.0.", "pose_head.translation.0."],
         ),
+        # border inputs added, but the pixel features they follow changed width
+        (
+            {"pose_head": "dense", "dense_pixels": True, "pose_pho_channels": 8},
+            {
+                "pose_head": "dense",
+                "dense_pixels": True,
+                "pose_pho_channels": 16,
+                "border_inputs": True,
+            },
+            ["pose_head.confidence.0.", "pose_head.rotation.0."],
+        ),
     ],
-    ids=["max_to_mean+max", "no_cass_to_full", "pixels_then_geo_mean+max", "border_then_pixels"],
+    ids=[
+        "max_to_mean+max",
+        "no_cass_to_full",
+        "pixels_then_geo_mean+max",
+        "border_then_pixels",
+        "border_with_wider_pixels",
+    ],
 )
 def test_init_restarts_layers_whose_new_inputs_are_not_appended(tmp_path, before, after, layers):
     from cass.models import CassNet

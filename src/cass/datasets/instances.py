@@ -243,8 +243,9 @@ class InstanceDataset(Dataset):
         return self._rotations(self._entries)
 
     def _rotations(self, entries: np.ndarray) -> np.ndarray:
-        """``(len(entries), 3, 3)`` rotations of index entries with depth pixels, in frame
-        order."""
+        """``(len(entries), 3, 3)`` rotations of index entries. The entries must have depth
+        pixels (the cache holds no others) and should be grouped by frame, so that the
+        frame path decodes each frame once."""
         ix, out = self.index, np.empty((len(entries), 3, 3))
         for i, e in enumerate(entries):
             frame, row = int(ix.frame[e]), int(ix.row[e])

@@ -194,12 +194,17 @@ class CassNet(nn.Module):
             State-dict names of the weights (dim 1 = input channels).
         """
         cfg, names = self.cfg, []
-        # the old head's inputs must be a prefix of the new one's: pixels can only be added
-        # where the old head had no border inputs
-        widened = (cfg.dense_pixels and not old.dense_pixels and not old.border_inputs) or (
-            cfg.border_inputs and not old.border_inputs and cfg.dense_pixels == old.dense_pixels
+        # the old head's inputs must be a prefix of the new one's: the same point and global
+        # widths, pixels added only where the old head had no border inputs, and border
+        # inputs added after pixels of the old width
+        same_pixels = cfg.dense_pixels == old.dense_pixels and (
+            not cfg.dense_pixels or cfg.pose_pho_channels == old.pose_pho_channels
         )
-        if widened and old.pose_head == "dense" and old.feature_dims == cfg.feature_dims:
+        widened = (cfg.dense_pixels and not old.dense_pixels and not old.border_inputs) or (
+            cfg.border_inputs and not old.border_inputs and same_pixels
+        )
+        same_prefix = old.feature_dims == cfg.feature_dims and old.latent_dim == cfg.latent_dim
+        if widened and old.pose_head == "dense" and same_prefix:
             names += [f"pose_head.{b}.0.weight" for b in ("confidence", "rotation", "translation")]
         if cfg.rgbd_pooling == "mean+max" and old.rgbd_pooling == "mean":
             names += ["rgbd_encoder.head.mu.weight", "rgbd_encoder.head.logvar.weight"]
@@ -411,7 +416,8 @@ class CassNet(nn.Module):
 
         Args:
             batch: ``rgb (B,3,H,W)``, ``choose (B,P)``, ``points (B,P,3)`` (camera frame,
-                metres) and ``class_id (B,)``; other keys are ignored.
+                metres), ``class_id (B,)`` and, with ``model.border_inputs``, ``border
+                (B,P,4)``; other keys are ignored.
 
         Returns:
             ``"R"`` ``(B, 3, 3)`` object-to-camera rotation; ``"t"`` ``(B, 3)`` translation,
@@ -443,7 +449,8 @@ class CassNet(nn.Module):
 
 
 def _border_features(batch: dict[str, Tensor]) -> Tensor:
-    """``(B, 8, P)``: each point's ``border`` and, for every point, the object's maximum."""
+    """``(B, 8, P)``: each point's ``border`` and, for every point, the object's maximum
+    (over its P observed points, so over pixels with depth)."""
     if "border" not in batch:
         raise InputError(
             "batch is missing key 'border' (model.border_inputs is on); build items with "

@@ -117,11 +117,13 @@ class ModelConfig:
         border_inputs: with ``pose_head: dense``, each vote also sees how near its pixel
             is to each image edge and how near the object comes to each
             (``batch["border"]``, :func:`cass.datasets.crops.border_proximity`, and its
-            maximum over the points; 8 inputs, our addition, false by default). The crop is
-            moved inside the image, so without them an object cut by the border looks like
-            a smaller whole one; the cut third of the test objects held most of the IoU
-            misses. A checkpoint without them warm-starts one with them unchanged (their
-            weights start at zero, and are 0 for an object away from every edge).
+            maximum over the observed points, which have depth; 8 inputs, our addition,
+            false by default). The crop is moved inside the image, so without them an
+            object cut by the border looks like a smaller whole one; the cut third of the
+            test objects held most of the IoU misses. A checkpoint without them
+            warm-starts one with them unchanged (their weights start at zero, and the
+            inputs are 0 for an object away from every edge); turning ``dense_pixels`` on
+            later restarts the head's first layers, as the pixel inputs go before these.
             Measured: continuing the bundled model's stage 2 with them for 1,500
             iterations did no better than the same run without them, on val or on the cut
             objects (README); not bundled, and not tried from scratch.
