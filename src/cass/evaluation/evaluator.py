@@ -50,8 +50,7 @@ from cass.geometry.boxes import IOU_MODES
 
 __all__ = ["EvaluationConfig", "Thresholds", "threshold_grids", "NocsEvaluator", "evaluate"]
 
-_VALID_IDS = IDS
-_N_IDS = max(_VALID_IDS) + 1
+_N_IDS = max(IDS) + 1
 DEGREE_SENTINEL = 360.0
 SHIFT_SENTINEL = 100.0
 
@@ -87,11 +86,10 @@ class EvaluationConfig:
     def __post_init__(self) -> None:
         if self.class_ids is not None:
             ids = tuple(sorted({int(c) for c in self.class_ids}))
-            unknown = [c for c in ids if c not in _VALID_IDS]
+            unknown = [c for c in ids if c not in IDS]
             if unknown or not ids:
                 raise InputError(
-                    f"class_ids {self.class_ids!r}: expected a non-empty selection of "
-                    f"{sorted(_VALID_IDS)}"
+                    f"class_ids {self.class_ids!r}: expected a non-empty selection of {sorted(IDS)}"
                 )
             object.__setattr__(self, "class_ids", ids)
         if self.iou_mode not in IOU_MODES:
@@ -237,10 +235,7 @@ class _Groups:
 
 # Symmetry lookup by class id: [handle visible, handle hidden] (from cass.categories).
 _SYMMETRIC = np.array(
-    [
-        [c in _VALID_IDS and is_symmetric(c, visible) for c in range(_N_IDS)]
-        for visible in (True, False)
-    ],
+    [[c in IDS and is_symmetric(c, visible) for c in range(_N_IDS)] for visible in (True, False)],
     dtype=bool,
 )
 

@@ -46,8 +46,8 @@ from cass.inference.table import (
 
 __all__ = ["Estimator", "SkippedObjectWarning", "UntrainedCategoryWarning"]
 
-KEYS = ("rgb", "choose", "points", "class_id")
-BORDER_KEYS = (*KEYS, "border")  # a model with model.border_inputs
+# what the network reads of each item (``border`` only with model.border_inputs)
+KEYS = ("rgb", "choose", "points", "class_id", "border")
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
 # refine's ICP keeps the translation along its least-constrained direction when that is
 # constrained less than this fraction of the best (a laptop's hinge; refine_pose's
@@ -318,8 +318,7 @@ class Estimator:
 
     @torch.no_grad()
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
-        keys = BORDER_KEYS if self.net.cfg.border_inputs else KEYS
-        batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in keys}
+        batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
         out = self.net.predict(batch)
         return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "confidence")}
 
