@@ -1,4 +1,5 @@
-"""Training-time augmentation of one instance sample: colour, depth noise, mask, crop jitter.
+"""Training-time augmentation of one instance sample: colour, depth noise, mask, crop jitter,
+truncation.
 
 Every transform draws from its own ``numpy.random.Generator`` (the item builder seeds one
 per transform from ``(dataset seed, epoch seed, index)``), so a sample is a pure function of
@@ -12,7 +13,11 @@ What each transform touches:
 - mask erosion / dilation: which pixels are observed (``points`` and ``choose``), as a
   segmenter's mask that is a few pixels too tight or too loose;
 - crop jitter: the crop box (``rgb``, ``choose``; pixels cut off by a smaller box leave the
-  observed set, as with a detector's box).
+  observed set, as with a detector's box);
+- truncation: a synthetic image edge through the object, as if the camera's image ended
+  there: the part beyond it leaves the observed set, the crop box is moved inside the
+  smaller image and ``border`` is measured from its edges (``rgb``, ``choose``, ``points``,
+  ``border``). Off by default.
 
 None of them touches the ground truth (``R``, ``t``, ``size``, ``model_points``).
 """
@@ -26,7 +31,14 @@ import numpy as np
 
 from cass.errors import InputError, check_known_keys
 
-__all__ = ["AugmentConfig", "jitter_color", "depth_noise", "morph_mask", "jitter_crop"]
+__all__ = [
+    "AugmentConfig",
+    "jitter_color",
+    "depth_noise",
+    "morph_mask",
+    "jitter_crop",
+    "truncate_image",
+]
 
 _GREY = np.array([0.299, 0.587, 0.114], np.float32)
 # RGB <-> YIQ: hue rotation is a rotation of the (I, Q) chroma plane
@@ -42,7 +54,8 @@ _YIQ2RGB = np.linalg.inv(_RGB2YIQ)
 
 @dataclass(frozen=True)
 class AugmentConfig:
-    """Switches and ranges of the training augmentation (all transforms on by default).
+    """Switches and ranges of the training augmentation (all transforms but truncation on by
+    default).
 
     Pass ``augment=False`` (the default of :class:`~cass.datasets.instances.InstanceDataset`)
     for validation and test data; :meth:`off` gives a config with every switch off, which
@@ -66,6 +79,12 @@ class AugmentConfig:
         crop: jitter the crop box.
         crop_shift: the box centre moves by ``U(-a, a)`` times its side, in each axis.
         crop_scale: the side is multiplied by ``U(1 - s, 1 + s)``.
+        truncate: cut the object with a synthetic image edge (:func:`truncate_image`), so
+            that objects cut by the image border, which the data holds too few of, are
+            seen more often.
+        truncate_probability: chance that a sample is cut at all.
+        truncate_max: the largest share of the object's tight box cut away, along the axis
+            across the edge (drawn from ``U(0.05, truncate_max)``).
     """
 
     color: bool = True
@@ -82,6 +101,9 @@ class AugmentConfig:
     crop: bool = True
     crop_shift: float = 0.05
     crop_scale: float = 0.1
+    truncate: bool = False
+    truncate_probability: float = 0.5
+    truncate_max: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("brightness", "contrast", "saturation"):
@@ -102,16 +124,22 @@ class AugmentConfig:
             raise InputError(f"augment.crop_shift={self.crop_shift}: expected [0, 0.25]")
         if not 0.0 <= self.crop_scale <= 0.5:
             raise InputError(f"augment.crop_scale={self.crop_scale}: expected [0, 0.5]")
+        if not 0.0 <= self.truncate_probability <= 1.0:
+            raise InputError(
+                f"augment.truncate_probability={self.truncate_probability}: expected [0, 1]"
+            )
+        if not 0.05 <= self.truncate_max <= 0.9:
+            raise InputError(f"augment.truncate_max={self.truncate_max}: expected [0.05, 0.9]")
 
     @classmethod
     def off(cls) -> AugmentConfig:
         """Every transform switched off (items equal the un-augmented ones)."""
-        return cls(color=False, depth_noise=False, mask=False, crop=False)
+        return cls(color=False, depth_noise=False, mask=False, crop=False, truncate=False)
 
     @property
     def active(self) -> bool:
         """Whether any transform is switched on."""
-        return self.color or self.depth_noise or self.mask or self.crop
+        return self.color or self.depth_noise or self.mask or self.crop or self.truncate
 
     def to_dict(self) -> dict:
         """Plain ``{field: value}`` (for configs and logs)."""
@@ -196,3 +224,42 @@ def jitter_crop(cfg: AugmentConfig, rng: np.random.Generator) -> tuple[float, tu
     scale = 1.0 + rng.uniform(-cfg.crop_scale, cfg.crop_scale)
     dy, dx = rng.uniform(-cfg.crop_shift, cfg.crop_shift, 2)
     return float(scale), (float(dy), float(dx))
+
+
+def truncate_image(
+    tight: np.ndarray, image_size: tuple[int, int], cfg: AugmentConfig, rng: np.random.Generator
+) -> np.ndarray | None:
+    """Draw a synthetic image edge through an object (or none, see ``truncate_probability``).
+
+    One of the image's four edges (top, left, bottom, right, equally likely) is moved onto
+    the object's tight box so that a share ``U(0.05, truncate_max)`` of the box's height
+    (top, bottom) or width (left, right) lies beyond it, at least one pixel row or column.
+
+    Args:
+        tight: ``(4,)`` the object's tight mask box ``(y1, x1, y2, x2)`` in frame pixels.
+        image_size: ``(H, W)``.
+        cfg: the ranges.
+        rng: the transform's generator.
+
+    Returns:
+        ``(4,)`` int64 the smaller image ``(y1, x1, y2, x2)`` in frame pixels (exclusive
+        ends), or ``None`` when this sample is not cut.
+    """
+    u, edge, share = rng.random(), int(rng.integers(4)), rng.uniform(0.05, cfg.truncate_max)
+    if u >= cfg.truncate_probability:
+        return None
+    y1, x1, y2, x2 = (int(v) for v in tight)
+    image = np.array([0, 0, image_size[0], image_size[1]], np.int64)
+    extent = y2 - y1 if edge in (0, 2) else x2 - x1
+    cut = max(1, int(round(share * extent)))
+    if cut >= extent:
+        return None
+    if edge == 0:
+        image[0] = y1 + cut
+    elif edge == 1:
+        image[1] = x1 + cut
+    elif edge == 2:
+        image[2] = y2 - cut
+    else:
+        image[3] = x2 - cut
+    return image

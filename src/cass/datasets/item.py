@@ -7,8 +7,16 @@ so the direct (PNG) and cached data paths give identical items.
 
 Steps:
 
+0. when truncating (:func:`~cass.datasets.augment.truncate_image`), the image shrinks to
+   one whose edge cuts the instance: its mask and tight box lose what lies beyond, and
+   every step below works in the smaller image. A cut that would move the crop box out
+   of the window, or leave fewer than ``spec.min_points`` observed pixels, is not made.
+   (The square crop of an object cut across its shorter axis reaches far along it, so
+   at the cache's context of 1.25 about half the draws, nearly all of those, are not
+   made: tall objects are not cut from the side.)
 1. the crop box: the square around the instance's tight mask box enlarged by
-   ``spec.margin`` (:func:`~cass.datasets.crops.square_box`), jittered when augmenting;
+   ``spec.margin`` (:func:`~cass.datasets.crops.square_box`), moved inside the image,
+   jittered when augmenting;
 2. the observed pixels: mask (eroded / dilated when augmenting) and depth > 0, inside the
    crop box. If augmentation leaves fewer than ``spec.min_points`` of them, the original
    mask is used, then the un-jittered box;
@@ -18,7 +26,7 @@ Steps:
    does (then moved along their rays by depth noise when augmenting);
 5. the crop resized to ``S x S`` (colour-jittered when augmenting), normalised with the
    CASS release's mean and std; ``choose`` maps each point to its crop pixel, ``border``
-   says how near its pixel is to each image edge
+   says how near its pixel is to each image edge (of the smaller image when truncating)
    (:func:`~cass.datasets.crops.border_proximity`).
 """
 
@@ -30,13 +38,21 @@ import numpy as np
 import torch
 
 from cass.categories import is_symmetric
-from cass.datasets.augment import AugmentConfig, depth_noise, jitter_color, jitter_crop, morph_mask
+from cass.datasets.augment import (
+    AugmentConfig,
+    depth_noise,
+    jitter_color,
+    jitter_crop,
+    morph_mask,
+    truncate_image,
+)
 from cass.datasets.crops import (
     border_proximity,
     choose_indices,
     crop_resize,
     intersect_boxes,
     square_box,
+    tight_box,
 )
 from cass.datasets.window import InstanceWindow
 from cass.errors import InputError
@@ -46,7 +62,7 @@ __all__ = ["InputSpec", "make_item", "resample_points", "RGB_MEAN", "RGB_STD", "
 RGB_MEAN = np.array([0.51, 0.47, 0.44], np.float32)
 RGB_STD = np.array([0.29, 0.27, 0.28], np.float32)
 # one generator per random step, so that switching one step off changes no other draw
-_POINTS, _COLOR, _DEPTH, _MASK, _CROP, _MODEL = range(6)
+_POINTS, _COLOR, _DEPTH, _MASK, _CROP, _MODEL, _TRUNCATE = range(7)
 
 
 @dataclass(frozen=True)
@@ -100,6 +116,43 @@ def _observed(mask: np.ndarray, depth_mm: np.ndarray, box_w: np.ndarray):
     return rows + y1, cols + x1
 
 
+def _square_in(
+    tight: np.ndarray,
+    image: np.ndarray,
+    margin: float,
+    scale: float = 1.0,
+    shift: tuple[float, float] = (0.0, 0.0),
+) -> np.ndarray:
+    """:func:`~cass.datasets.crops.square_box` inside the image box ``image (4,)`` (frame
+    pixels) instead of the whole frame. Returns ``(4,)`` int64 in frame pixels."""
+    corner = np.concatenate([image[:2], image[:2]])
+    size = (int(image[2] - image[0]), int(image[3] - image[1]))
+    return square_box(tight - corner, size, margin, scale, shift) + corner
+
+
+def _truncated(window: InstanceWindow, spec: InputSpec, aug: AugmentConfig, rng):
+    """The smaller image of a truncation, the instance's mask (window pixels) and tight box
+    (frame pixels) inside it; ``None`` when no cut is drawn or the cut is not made (see the
+    module doc, step 0)."""
+    image = truncate_image(window.tight, window.image_size, aug, rng)
+    if image is None:
+        return None
+    origin = window.origin
+    y1, x1 = (max(int(v), 0) for v in image[:2] - origin)
+    y2, x2 = (int(v) for v in image[2:] - origin)
+    mask = np.zeros_like(window.mask)
+    mask[y1:y2, x1:x2] = window.mask[y1:y2, x1:x2]
+    if not mask.any():
+        return None
+    offset = np.concatenate([origin, origin])
+    tight = tight_box(mask) + offset
+    base = _square_in(tight, image, spec.margin)
+    inside = np.all(base[:2] >= window.box[:2]) and np.all(base[2:] <= window.box[2:])
+    if not inside or len(_observed(mask, window.depth_mm, base - offset)[0]) < spec.min_points:
+        return None
+    return image, mask, tight
+
+
 def make_item(
     window: InstanceWindow,
     spec: InputSpec,
@@ -133,22 +186,28 @@ def make_item(
     S, P = spec.crop_size, spec.n_points
     origin = window.origin
     offset = np.concatenate([origin, origin])
-    base = square_box(window.tight, window.image_size, spec.margin)
+    image = np.array([0, 0, *window.image_size], np.int64)
+    whole, tight = window.mask, window.tight
+    if aug is not None and aug.truncate:
+        cut = _truncated(window, spec, aug, rng(_TRUNCATE))
+        if cut is not None:
+            image, whole, tight = cut
+    base = _square_in(tight, image, spec.margin)
     box = base
-    mask = window.mask
+    mask = whole
     if aug is not None and aug.crop:
         scale, shift = jitter_crop(aug, rng(_CROP))
-        jittered = square_box(window.tight, window.image_size, spec.margin, scale, shift)
+        jittered = _square_in(tight, image, spec.margin, scale, shift)
         box = intersect_boxes(jittered, window.box)
     if aug is not None and aug.mask:
         mask = morph_mask(mask, aug, rng(_MASK))
 
     rows, cols = _observed(mask, window.depth_mm, box - offset)
-    if len(rows) < spec.min_points and mask is not window.mask:
-        rows, cols = _observed(window.mask, window.depth_mm, box - offset)
+    if len(rows) < spec.min_points and mask is not whole:
+        rows, cols = _observed(whole, window.depth_mm, box - offset)
     if len(rows) < spec.min_points and box is not base:
         box = base
-        rows, cols = _observed(window.mask, window.depth_mm, box - offset)
+        rows, cols = _observed(whole, window.depth_mm, box - offset)
     n = len(rows)
     if n == 0:
         raise InputError(f"{window.frame}: instance {window.instance_id} has no depth pixels")
@@ -167,7 +226,8 @@ def make_item(
     if aug is not None and aug.depth_noise:
         points = depth_noise(points, aug, rng(_DEPTH))
     choose = choose_indices(fr, fc, box, S)
-    border = border_proximity(fr, fc, window.image_size, window.tight)
+    size = (int(image[2] - image[0]), int(image[3] - image[1]))
+    border = border_proximity(fr - image[0], fc - image[1], size, tight)
 
     rgb = crop_resize(window.color, box - offset, S).astype(np.float32) / np.float32(255.0)
     if aug is not None and aug.color:
