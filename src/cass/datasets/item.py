@@ -9,11 +9,12 @@ Steps:
 
 0. when truncating (:func:`~cass.datasets.augment.truncate_image`), the image shrinks to
    one whose edge cuts the instance: its mask and tight box lose what lies beyond, and
-   every step below works in the smaller image. A cut that would move the crop box out
-   of the window, or leave fewer than ``spec.min_points`` observed pixels, is not made.
-   (The square crop of an object cut across its shorter axis reaches far along it, so
-   at the cache's context of 1.25 about half the draws, nearly all of those, are not
-   made: tall objects are not cut from the side.)
+   every step below works in the smaller image. A cut is not made when the square crop
+   box would not fit in the smaller image or in the window, or would hold fewer than
+   ``spec.min_points`` observed pixels. (The square of an object cut across its shorter
+   axis reaches far along that axis, out of the window at the cache's context of 1.25:
+   tall objects are not cut from the side, wide ones not from above or below. On the
+   generated train split about half the draws are not made.)
 1. the crop box: the square around the instance's tight mask box enlarged by
    ``spec.margin`` (:func:`~cass.datasets.crops.square_box`), moved inside the image,
    jittered when augmenting;
@@ -148,7 +149,10 @@ def _truncated(window: InstanceWindow, spec: InputSpec, aug: AugmentConfig, rng)
     tight = tight_box(mask) + offset
     base = _square_in(tight, image, spec.margin)
     inside = np.all(base[:2] >= window.box[:2]) and np.all(base[2:] <= window.box[2:])
-    if not inside or len(_observed(mask, window.depth_mm, base - offset)[0]) < spec.min_points:
+    square = base[2] - base[0] == base[3] - base[1]  # the smaller image holds the square
+    if not (inside and square):
+        return None
+    if len(_observed(mask, window.depth_mm, base - offset)[0]) < spec.min_points:
         return None
     return image, mask, tight
 
