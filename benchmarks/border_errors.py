@@ -31,12 +31,14 @@ def cut_by_border(bboxes: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def _records(directory):
     for path in find_result_files(directory):
-        for record in read_result_records(path):
-            frame = validate_record(record, str(path))
+        records = read_result_records(path)
+        for k, record in enumerate(records):
+            where = str(path) if len(records) == 1 else f"{path}[{k}]"  # as load_result_file
+            frame = validate_record(record, where)
             boxes = np.asarray(record.get("gt_bboxes", np.zeros((0, 4)))).reshape(-1, 4)
             if len(boxes) != len(frame.gt_class_ids):
                 raise InputError(
-                    f"{path}: 'gt_bboxes' has {len(boxes)} boxes for "
+                    f"{where}: 'gt_bboxes' has {len(boxes)} boxes for "
                     f"{len(frame.gt_class_ids)} ground truths (needed to tell cut objects)"
                 )
             yield frame, boxes

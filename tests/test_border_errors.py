@@ -1,11 +1,14 @@
 """benchmarks/border_errors.py: which objects the image border cuts, and its table."""
 
 import importlib.util
+import pickle
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from cass.errors import InputError
 from cass.evaluation import save_result, synthetic_results
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "border_errors.py"
@@ -48,3 +51,13 @@ def test_the_table_counts_every_object_once_per_group(tmp_path, monkeypatch, cap
     total = sum(len(r["gt_class_ids"]) for r in records)
     assert n(("all", "cut")) == len(records)
     assert n(("all", "inside")) == total - len(records)
+
+
+def test_a_bad_record_of_a_list_pickle_is_named_with_its_index(tmp_path, monkeypatch):
+    first, second = synthetic_results(2, seed=4)
+    second["gt_bboxes"] = second["gt_bboxes"][:-1]  # one box short
+    path = tmp_path / "results_test_0_0000.pkl"
+    path.write_bytes(pickle.dumps([first, second]))
+    monkeypatch.setattr(sys, "argv", ["border_errors.py", str(tmp_path)])
+    with pytest.raises(InputError, match=r"results_test_0_0000\.pkl\[1\]: 'gt_bboxes' has"):
+        load_script().main()
