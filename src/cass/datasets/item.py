@@ -13,8 +13,8 @@ Steps:
    box would not fit in the smaller image or in the window, or would hold fewer than
    ``spec.min_points`` observed pixels. (The square of an object cut across its shorter
    axis reaches far along that axis, out of the window at the cache's context of 1.25:
-   tall objects are not cut from the side, wide ones not from above or below. On the
-   generated train split about half the draws are not made.)
+   tall objects are not cut from the side, wide ones not from above or below. Of 400
+   draws on the generated train split, 241 were not made.)
 1. the crop box: the square around the instance's tight mask box enlarged by
    ``spec.margin`` (:func:`~cass.datasets.crops.square_box`), moved inside the image,
    jittered when augmenting;
