@@ -80,8 +80,7 @@ class AugmentConfig:
         crop_shift: the box centre moves by ``U(-a, a)`` times its side, in each axis.
         crop_scale: the side is multiplied by ``U(1 - s, 1 + s)``.
         truncate: cut the object with a synthetic image edge (:func:`truncate_image`), so
-            that objects cut by the image border, which the data holds too few of, are
-            seen more often.
+            that more samples look like objects cut by the image border.
         truncate_probability: chance that a sample is cut at all.
         truncate_max: the largest share of the object's tight box cut away, along the axis
             across the edge (drawn from ``U(0.05, truncate_max)``).
