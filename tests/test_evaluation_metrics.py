@@ -41,7 +41,11 @@ def test_rotation_error_known_angles_and_scale():
     pred = srt(rot("x", 90) @ rot("z", 20), scale=3.7)  # scale carried by the matrix
     err = rotation_error_deg(pred[None], gt[None], np.array([False]))
     assert err[0] == pytest.approx(90.0, abs=1e-9)
-    assert rotation_error_deg(gt[None], gt[None], np.array([False]))[0] == 0.0
+    # the trace can round to a hair under 3 (with scipy 1.17.1 it is 3 - 1.8e-15), which
+    # arccos turns into ~2e-6 degrees; the reference does the same operations
+    assert rotation_error_deg(gt[None], gt[None], np.array([False]))[0] == pytest.approx(
+        0.0, abs=1e-5
+    )
 
 
 def test_symmetric_object_turned_about_y_has_zero_rotation_error():
@@ -61,7 +65,7 @@ def test_translation_error_in_cm():
 def test_clipped_cosine_never_gives_nan():
     nearly = srt(np.eye(3) * (1 + 1e-12))  # trace a hair above 3 before clipping
     out = pose_errors(nearly[None], srt()[None], np.array([False]))
-    assert np.isfinite(out).all() and out[0, 0] == 0.0
+    assert np.isfinite(out).all() and out[0, 0] == pytest.approx(0.0, abs=1e-5)
 
 
 def test_nan_error_never_matches():
