@@ -20,6 +20,7 @@ from cass.evaluation import (
     synthetic_results,
     translation_error_cm,
 )
+from cass.evaluation.pose_error import remove_scale
 
 
 def srt(rot=None, t=(0.0, 0.0, 0.8), scale=1.0):
@@ -63,9 +64,11 @@ def test_translation_error_in_cm():
 
 
 def test_clipped_cosine_never_gives_nan():
-    nearly = srt(np.eye(3) * (1 + 1e-12))  # trace a hair above 3 before clipping
+    e = 1e-6  # det 1, so no scale to remove, and a trace of 3 + 3e^2: a cosine above 1
+    nearly = srt(np.diag([1 + e, 1 + e, (1 + e) ** -2]))
+    assert np.trace(remove_scale(nearly)) > 3
     out = pose_errors(nearly[None], srt()[None], np.array([False]))
-    assert np.isfinite(out).all() and out[0, 0] == pytest.approx(0.0, abs=1e-5)
+    assert np.isfinite(out).all() and out[0, 0] == 0.0
 
 
 def test_nan_error_never_matches():

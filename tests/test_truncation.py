@@ -10,7 +10,7 @@ from cass.datasets.augment import AugmentConfig, truncate_image
 from cass.datasets.crops import border_proximity, tight_box
 from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.instances import InstanceDataset
-from cass.datasets.item import _TRUNCATE, make_item
+from cass.datasets.item import _TRUNCATE, _truncated, make_item
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics, project
 from cass.training.config import load_config
@@ -69,10 +69,21 @@ def test_truncate_image_moves_one_edge_into_the_box():
     assert any(d is None for d in drawn) and any(d is not None for d in drawn)
 
 
-def _smaller_image(ds, i, seed):
+def _cut(ds, i, seed, aug=CUT_ALWAYS):
+    """The window and the smaller image's box make_item will use, or None if no cut is made."""
     window = ds.window(i)
-    rng = np.random.default_rng([*seed, _TRUNCATE])
-    return window, truncate_image(window.tight, window.image_size, CUT_ALWAYS, rng)
+    truncated = _truncated(window, ds.spec, aug, np.random.default_rng([*seed, _TRUNCATE]))
+    return window, None if truncated is None else truncated[0]
+
+
+def _inside(item, window, image):
+    """Whether the item's points project into ``image (4,)`` and its crop box lies in it."""
+    uv = np.rint(project(item["points"].numpy().astype(np.float64), window.K)).astype(int)
+    cols, rows = uv[:, 0], uv[:, 1]
+    y1, x1, y2, x2 = image.tolist()
+    b = item["bbox"].numpy()
+    in_box = np.all(b[:2] >= image[:2]) and np.all(b[2:] <= image[2:])
+    return bool(np.all((rows >= y1) & (rows < y2) & (cols >= x1) & (cols < x2)) and in_box)
 
 
 def test_truncated_items_look_cut_by_an_image_edge(ds):
@@ -81,20 +92,19 @@ def test_truncated_items_look_cut_by_an_image_edge(ds):
     made = 0
     for i in range(len(ds)):
         seed = (0, 0, i)
-        window, image = _smaller_image(ds, i, seed)
+        window, image = _cut(ds, i, seed)
         plain = make_item(window, ds.spec, None, seed)
         item = make_item(window, ds.spec, CUT_ALWAYS, seed)
         assert all(torch.equal(plain[k], item[k]) for k in GT)
-        if torch.equal(plain["bbox"], item["bbox"]):
-            continue  # the cut was not made (the crop would leave the window)
+        if image is None:
+            continue  # the cut was not made (e.g. the crop would leave the window)
         made += 1
+        assert _inside(item, window, image)
+        b = item["bbox"].numpy()
+        assert b[2] - b[0] == b[3] - b[1]
         uv = np.rint(project(item["points"].numpy().astype(np.float64), window.K)).astype(int)
         cols, rows = uv[:, 0], uv[:, 1]
         y1, x1, y2, x2 = image.tolist()
-        assert np.all((rows >= y1) & (rows < y2) & (cols >= x1) & (cols < x2))
-        b = item["bbox"].numpy()
-        assert b[2] - b[0] == b[3] - b[1]
-        assert np.all(b[:2] >= image[:2]) and np.all(b[2:] <= image[2:])
         full = np.zeros(window.image_size, bool)
         oy, ox = window.origin
         h, w = window.mask.shape
@@ -106,6 +116,24 @@ def test_truncated_items_look_cut_by_an_image_edge(ds):
         edge = int(np.nonzero(image != [0, 0, *window.image_size])[0][0])
         assert item["border"][:, edge].max() > 0.8  # points reach the new edge
     assert made >= len(ds) // 3, (made, len(ds))
+
+
+def test_with_every_transform_on_nothing_comes_from_beyond_the_edge(ds):
+    """Crop jitter (also a large one) and mask dilation stay inside the smaller image."""
+    made = 0
+    for aug in (
+        AugmentConfig(truncate=True, truncate_probability=1),
+        AugmentConfig(truncate=True, truncate_probability=1, crop_scale=0.5, mask_pixels=4),
+    ):
+        for i in range(len(ds)):
+            for epoch in range(3):
+                seed = (0, epoch, i)
+                window, image = _cut(ds, i, seed, aug)
+                if image is None:
+                    continue
+                made += 1
+                assert _inside(make_item(window, ds.spec, aug, seed), window, image)
+    assert made >= len(ds), (made, len(ds))
 
 
 def test_no_cut_drawn_or_made_changes_nothing(ds):

@@ -81,7 +81,8 @@ class AugmentConfig:
         crop_scale: the side is multiplied by ``U(1 - s, 1 + s)``.
         truncate: cut the object with a synthetic image edge (:func:`truncate_image`), so
             that more samples look like objects cut by the image border.
-        truncate_probability: chance that a sample is cut at all.
+        truncate_probability: chance that a cut is drawn for a sample (the item builder
+            drops cuts it cannot make: see :mod:`cass.datasets.item`, step 0).
         truncate_max: the largest share of the object's tight box cut away, along the axis
             across the edge (drawn from ``U(0.05, truncate_max)``).
     """
@@ -228,7 +229,7 @@ def jitter_crop(cfg: AugmentConfig, rng: np.random.Generator) -> tuple[float, tu
 def truncate_image(
     tight: np.ndarray, image_size: tuple[int, int], cfg: AugmentConfig, rng: np.random.Generator
 ) -> np.ndarray | None:
-    """Draw a synthetic image edge through an object (or none, see ``truncate_probability``).
+    """Draw a synthetic image edge through an object (or none: see ``truncate_probability``).
 
     One of the image's four edges (top, left, bottom, right, equally likely) is moved onto
     the object's tight box so that a share ``U(0.05, truncate_max)`` of the box's height
@@ -242,7 +243,8 @@ def truncate_image(
 
     Returns:
         ``(4,)`` int64 the smaller image ``(y1, x1, y2, x2)`` in frame pixels (exclusive
-        ends), or ``None`` when this sample is not cut.
+        ends), or ``None`` when no cut is drawn or the box is too thin to lose a row or
+        column and keep one.
     """
     u, edge, share = rng.random(), int(rng.integers(4)), rng.uniform(0.05, cfg.truncate_max)
     if u >= cfg.truncate_probability:

@@ -13,8 +13,9 @@ Steps:
    box would not fit in the smaller image or in the window, or would hold fewer than
    ``spec.min_points`` observed pixels. (The square of an object cut across its shorter
    axis reaches far along that axis, out of the window at the cache's context of 1.25:
-   tall objects are not cut from the side, wide ones not from above or below. Of 400
-   draws on the generated train split, 241 were not made.)
+   tall objects are not cut from the side, wide ones not from above or below. Of 400 cuts
+   drawn on the generated train split, 159 were made: at ``truncate_probability`` 0.5
+   about one sample in five is cut.)
 1. the crop box: the square around the instance's tight mask box enlarged by
    ``spec.margin`` (:func:`~cass.datasets.crops.square_box`), moved inside the image,
    jittered when augmenting;
@@ -119,42 +120,42 @@ def _observed(mask: np.ndarray, depth_mm: np.ndarray, box_w: np.ndarray):
 
 def _square_in(
     tight: np.ndarray,
-    image: np.ndarray,
+    image_box: np.ndarray,
     margin: float,
     scale: float = 1.0,
     shift: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
-    """:func:`~cass.datasets.crops.square_box` inside the image box ``image (4,)`` (frame
-    pixels) instead of the whole frame. Returns ``(4,)`` int64 in frame pixels."""
-    corner = np.concatenate([image[:2], image[:2]])
-    size = (int(image[2] - image[0]), int(image[3] - image[1]))
+    """:func:`~cass.datasets.crops.square_box` inside the image box ``image_box (4,)``
+    (frame pixels) instead of the whole frame. Returns ``(4,)`` int64 in frame pixels."""
+    corner = np.concatenate([image_box[:2], image_box[:2]])
+    size = (int(image_box[2] - image_box[0]), int(image_box[3] - image_box[1]))
     return square_box(tight - corner, size, margin, scale, shift) + corner
 
 
 def _truncated(window: InstanceWindow, spec: InputSpec, aug: AugmentConfig, rng):
-    """The smaller image of a truncation, the instance's mask (window pixels) and tight box
-    (frame pixels) inside it; ``None`` when no cut is drawn or the cut is not made (see the
-    module doc, step 0)."""
-    image = truncate_image(window.tight, window.image_size, aug, rng)
-    if image is None:
+    """The smaller image's box of a truncation, the instance's mask (window pixels) and
+    tight box (frame pixels) inside it; ``None`` when no cut is drawn or the cut is not
+    made (see the module doc, step 0)."""
+    image_box = truncate_image(window.tight, window.image_size, aug, rng)
+    if image_box is None:
         return None
     origin = window.origin
-    y1, x1 = (max(int(v), 0) for v in image[:2] - origin)
-    y2, x2 = (int(v) for v in image[2:] - origin)
+    y1, x1 = (max(int(v), 0) for v in image_box[:2] - origin)
+    y2, x2 = (int(v) for v in image_box[2:] - origin)
     mask = np.zeros_like(window.mask)
     mask[y1:y2, x1:x2] = window.mask[y1:y2, x1:x2]
     if not mask.any():
         return None
     offset = np.concatenate([origin, origin])
     tight = tight_box(mask) + offset
-    base = _square_in(tight, image, spec.margin)
+    base = _square_in(tight, image_box, spec.margin)
     inside = np.all(base[:2] >= window.box[:2]) and np.all(base[2:] <= window.box[2:])
     square = base[2] - base[0] == base[3] - base[1]  # the smaller image holds the square
     if not (inside and square):
         return None
     if len(_observed(mask, window.depth_mm, base - offset)[0]) < spec.min_points:
         return None
-    return image, mask, tight
+    return image_box, mask, tight
 
 
 def make_item(
@@ -177,10 +178,10 @@ def make_item(
         ``M = spec.n_model_points``): ``rgb (3, S, S)`` float32, ``choose (P,)`` int64,
         ``points (P, 3)`` float32 camera frame (m), ``model_points (M, 3)`` float32
         canonical (m), ``border (P, 4)`` float32 (each point's nearness to the image's
-        top, left, bottom and right edges), ``R (3, 3)``, ``t (3,)``, ``size (3,)``
-        float32, ``class_id ()`` int64, ``symmetric ()`` bool, ``instance_id ()`` int64,
-        ``bbox (4,)`` int64 crop box ``(y1, x1, y2, x2)`` in frame pixels; and ``frame``,
-        a str.
+        top, left, bottom and right edges; the smaller image's when truncating),
+        ``R (3, 3)``, ``t (3,)``, ``size (3,)`` float32, ``class_id ()`` int64,
+        ``symmetric ()`` bool, ``instance_id ()`` int64, ``bbox (4,)`` int64 crop box
+        ``(y1, x1, y2, x2)`` in frame pixels; and ``frame``, a str.
     """
 
     def rng(step: int) -> np.random.Generator:
@@ -190,28 +191,28 @@ def make_item(
     S, P = spec.crop_size, spec.n_points
     origin = window.origin
     offset = np.concatenate([origin, origin])
-    image = np.array([0, 0, *window.image_size], np.int64)
-    whole, tight = window.mask, window.tight
+    image_box = np.array([0, 0, *window.image_size], np.int64)
+    base_mask, tight = window.mask, window.tight
     if aug is not None and aug.truncate:
-        cut = _truncated(window, spec, aug, rng(_TRUNCATE))
-        if cut is not None:
-            image, whole, tight = cut
-    base = _square_in(tight, image, spec.margin)
+        truncated = _truncated(window, spec, aug, rng(_TRUNCATE))
+        if truncated is not None:
+            image_box, base_mask, tight = truncated
+    base = _square_in(tight, image_box, spec.margin)
     box = base
-    mask = whole
+    mask = base_mask
     if aug is not None and aug.crop:
         scale, shift = jitter_crop(aug, rng(_CROP))
-        jittered = _square_in(tight, image, spec.margin, scale, shift)
+        jittered = _square_in(tight, image_box, spec.margin, scale, shift)
         box = intersect_boxes(jittered, window.box)
     if aug is not None and aug.mask:
         mask = morph_mask(mask, aug, rng(_MASK))
 
     rows, cols = _observed(mask, window.depth_mm, box - offset)
-    if len(rows) < spec.min_points and mask is not whole:
-        rows, cols = _observed(whole, window.depth_mm, box - offset)
+    if len(rows) < spec.min_points and mask is not base_mask:
+        rows, cols = _observed(base_mask, window.depth_mm, box - offset)
     if len(rows) < spec.min_points and box is not base:
         box = base
-        rows, cols = _observed(whole, window.depth_mm, box - offset)
+        rows, cols = _observed(base_mask, window.depth_mm, box - offset)
     n = len(rows)
     if n == 0:
         raise InputError(f"{window.frame}: instance {window.instance_id} has no depth pixels")
@@ -230,8 +231,8 @@ def make_item(
     if aug is not None and aug.depth_noise:
         points = depth_noise(points, aug, rng(_DEPTH))
     choose = choose_indices(fr, fc, box, S)
-    size = (int(image[2] - image[0]), int(image[3] - image[1]))
-    border = border_proximity(fr - image[0], fc - image[1], size, tight)
+    size = (int(image_box[2] - image_box[0]), int(image_box[3] - image_box[1]))
+    border = border_proximity(fr - image_box[0], fc - image_box[1], size, tight)
 
     rgb = crop_resize(window.color, box - offset, S).astype(np.float32) / np.float32(255.0)
     if aug is not None and aug.color:
