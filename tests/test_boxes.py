@@ -72,6 +72,24 @@ def test_legacy_iou_depends_on_position_exact_does_not():
     np.testing.assert_allclose(exact, 2 / 3, atol=1e-9)
 
 
+def test_a_half_turn_leaves_the_box_but_not_the_legacy_iou():
+    # A lying bottle turned end over end (a half turn about its x axis) is the same box,
+    # with its corners in another order, which the legacy per-corner reduction sees.
+    lying = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    half = np.diag([1.0, -1.0, -1.0])
+    size = np.array([0.07, 0.22, 0.07])
+    gt = pose((0.05, 0.02, 0.7), lying)
+    pred = pose((0.06, 0.02, 0.71), lying)
+    turned = pose((0.06, 0.02, 0.71), lying @ half)
+    a, b = posed_box_corners(turned, size), posed_box_corners(pred, size)
+    gap = np.linalg.norm(a[:, None] - b[None], axis=-1).min(axis=1)  # to the nearest corner
+    assert gap.max() < 1e-12 and not np.allclose(a, b)
+    exact = [box_iou(p, size, gt, size, mode="exact") for p in (pred, turned)]
+    assert exact[0] == pytest.approx(exact[1], abs=1e-12)
+    legacy = [box_iou(p, size, gt, size, mode="legacy") for p in (pred, turned)]
+    assert abs(legacy[0] - legacy[1]) > 0.05
+
+
 @pytest.mark.parametrize("mode", ["exact", "legacy"])
 def test_identical_boxes_give_one(mode):
     p = pose((0.1, -0.05, 0.7), Rotation.from_euler("y", 30, degrees=True).as_matrix())
