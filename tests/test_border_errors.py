@@ -10,6 +10,7 @@ import pytest
 
 from cass.errors import InputError
 from cass.evaluation import save_result, synthetic_results
+from cass.evaluation.io import validate_record
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "border_errors.py"
 
@@ -61,3 +62,53 @@ def test_a_bad_record_of_a_list_pickle_is_named_with_its_index(tmp_path, monkeyp
     monkeypatch.setattr(sys, "argv", ["border_errors.py", str(tmp_path)])
     with pytest.raises(InputError, match=r"results_test_0_0000\.pkl\[1\]: 'gt_bboxes' has"):
         load_script().main()
+
+
+def _one_laptop(pred_rot_deg=0.0, pred_size=(0.3, 0.2, 0.25), pred_t=(0.0, 0.0, 0.8), scale=1.0):
+    """A frame with one laptop (not symmetric) and one prediction of it; the prediction's
+    sRT carries ``scale`` and its extents are divided by it (the same metric box)."""
+    c, s_ = np.cos(np.radians(pred_rot_deg)), np.sin(np.radians(pred_rot_deg))
+    gt, pred = np.eye(4), np.eye(4)
+    gt[:3, 3] = (0.0, 0.0, 0.8)
+    pred[:3, :3] = scale * np.array([[c, 0, s_], [0, 1, 0], [-s_, 0, c]])
+    pred[:3, 3] = pred_t
+    record = {
+        "gt_class_ids": np.array([5]),
+        "gt_RTs": gt[None],
+        "gt_scales": np.array([[0.3, 0.2, 0.25]]),
+        "gt_handle_visibility": np.array([1]),
+        "pred_class_ids": np.array([5]),
+        "pred_RTs": pred[None],
+        "pred_scales": np.array(pred_size)[None] / scale,
+        "pred_scores": np.array([0.9]),
+    }
+    return validate_record(record)
+
+
+def test_swapping_in_the_wrong_part_gives_a_perfect_box():
+    best = load_script().best_iou_with_true
+    for scale in (1.0, 2.5):  # scale carried by the sRT block is kept apart from the rotation
+        wrong_size = _one_laptop(pred_size=(0.2, 0.2, 0.25), scale=scale)
+        assert best(wrong_size, 0) < 0.9
+        assert best(wrong_size, 0, "size") == pytest.approx(1.0, abs=1e-9)
+        assert best(wrong_size, 0, "rotation") == pytest.approx(best(wrong_size, 0), abs=1e-9)
+        turned = _one_laptop(pred_rot_deg=40.0, scale=scale)
+        assert best(turned, 0) < 0.9
+        assert best(turned, 0, "rotation") == pytest.approx(1.0, abs=1e-9)
+        assert best(turned, 0, "translation") == pytest.approx(best(turned, 0), abs=1e-9)
+        both = _one_laptop(pred_rot_deg=40.0, pred_t=(0.03, 0.0, 0.82), scale=scale)
+        assert best(both, 0, "rotation") < 0.9 and best(both, 0, "translation") < 0.9
+        assert best(both, 0, "rotation+translation") == pytest.approx(1.0, abs=1e-9)
+    with pytest.raises(InputError, match="part='pose'"):
+        best(both, 0, "pose")
+
+
+def test_the_swap_table_is_printed(tmp_path, monkeypatch, capsys):
+    for i, r in enumerate(synthetic_results(3, seed=5)):
+        save_result(tmp_path / f"results_test_0_{i:04d}.pkl", r)
+    monkeypatch.setattr(sys, "argv", ["border_errors.py", str(tmp_path), "--swap"])
+    load_script().main()
+    out = capsys.readouterr().out
+    assert "| category | objects | n | as predicted | size | translation | rotation |" in out
+    row = [line for line in out.splitlines() if line.startswith("| all | inside |")][-1]
+    assert len(row.split("|")) == 10  # name, group, n, as predicted and the 4 swaps
