@@ -49,6 +49,25 @@ def test_object_errors_hand_computed():
     assert can["iou"] == 0 and math.isnan(can["rot_deg"])
 
 
+def test_size_error_is_metric_when_the_srt_blocks_carry_scale():
+    # the same camera with its scale moved into the sRT blocks: NOCS-style extents
+    # (divided by the block's scale) must give the same errors
+    record = {
+        "gt_class_ids": np.array([3]),
+        "gt_RTs": pose(0.4 * np.eye(3), [0.0, 0.0, 0.5])[None],
+        "gt_scales": np.array([[0.10, 0.08, 0.07]]) / 0.4,
+        "gt_handle_visibility": np.array([1]),
+        "pred_class_ids": np.array([3]),
+        "pred_RTs": pose(0.2 * rot_y(30), [0.02, 0.0, 0.5])[None],
+        "pred_scales": np.array([[0.11, 0.08, 0.07]]) / 0.2,
+        "pred_scores": np.array([0.9], np.float32),
+    }
+    (cam,) = object_errors(validate_record(record, "scaled.pkl"))
+    assert math.isclose(cam["size_err_cm"], 1.0, abs_tol=1e-6)
+    assert math.isclose(cam["rot_deg"], 30.0, abs_tol=1e-6)
+    assert math.isclose(cam["iou"], object_errors(frame())[0]["iou"], abs_tol=1e-9)
+
+
 def test_median_errors_leave_out_unmatched_objects():
     rows = object_errors(frame()) + object_errors(frame(pred_class=1))
     med = median_errors(rows)

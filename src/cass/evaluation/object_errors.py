@@ -52,12 +52,14 @@ def object_errors(frame: FrameResult) -> list[dict]:
             err = pose_errors(
                 frame.pred_RTs[best : best + 1], frame.gt_RTs[g : g + 1], np.array([sym])
             )
+            # metric extents: an sRT block may carry the scale (NOCS ground truths do)
             gs = frame.gt_scales[g] * np.cbrt(np.linalg.det(frame.gt_RTs[g, :3, :3]))
+            ps = frame.pred_scales[best] * np.cbrt(np.linalg.det(frame.pred_RTs[best, :3, :3]))
             row.update(
                 iou=float(ious.max()),
                 rot_deg=float(err[0, 0]),
                 trans_cm=float(err[0, 1]),
-                size_err_cm=float(np.abs(frame.pred_scales[best] - gs).max() * 100),
+                size_err_cm=float(np.abs(ps - gs).max() * 100),
             )
         rows.append(row)
     return rows
