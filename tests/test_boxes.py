@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cass.errors import InputError
+from cass.evaluation.iou import symmetric_box_iou
 from cass.geometry.boxes import box_corners, box_iou, grow_box_to_points, posed_box_corners
 
 
@@ -73,21 +74,21 @@ def test_legacy_iou_depends_on_position_exact_does_not():
 
 
 def test_a_half_turn_leaves_the_box_but_not_the_legacy_iou():
-    # A lying bottle turned end over end (a half turn about its x axis) is the same box,
-    # with its corners in another order, which the legacy per-corner reduction sees.
+    # A box turned end over end (a half turn about its x axis) is the same box with its
+    # corners in another order, which the legacy per-corner reduction sees. The symmetry
+    # rule's turns about y do not undo it, so a flipped lying bottle scores low.
     lying = Rotation.from_euler("z", 90, degrees=True).as_matrix()
     half = np.diag([1.0, -1.0, -1.0])
     size = np.array([0.07, 0.22, 0.07])
     gt = pose((0.05, 0.02, 0.7), lying)
-    pred = pose((0.06, 0.02, 0.71), lying)
-    turned = pose((0.06, 0.02, 0.71), lying @ half)
-    a, b = posed_box_corners(turned, size), posed_box_corners(pred, size)
+    turned = pose((0.05, 0.02, 0.7), lying @ half)
+    a, b = posed_box_corners(turned, size), posed_box_corners(gt, size)
     gap = np.linalg.norm(a[:, None] - b[None], axis=-1).min(axis=1)  # to the nearest corner
     assert gap.max() < 1e-12 and not np.allclose(a, b)
-    exact = [box_iou(p, size, gt, size, mode="exact") for p in (pred, turned)]
-    assert exact[0] == pytest.approx(exact[1], abs=1e-12)
-    legacy = [box_iou(p, size, gt, size, mode="legacy") for p in (pred, turned)]
-    assert abs(legacy[0] - legacy[1]) > 0.05
+    assert box_iou(turned, size, gt, size, mode="exact") == pytest.approx(1.0, abs=1e-12)
+    assert box_iou(turned, size, gt, size, mode="legacy") < 0.5
+    sym = symmetric_box_iou(turned[None], size[None], gt[None], size[None], np.array([True]))
+    assert sym[0] < 0.5
 
 
 @pytest.mark.parametrize("mode", ["exact", "legacy"])
