@@ -10,7 +10,7 @@ from cass.datasets.augment import AugmentConfig, truncate_image
 from cass.datasets.crops import border_proximity, tight_box
 from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.instances import InstanceDataset
-from cass.datasets.item import _TRUNCATE, _truncated, make_item
+from cass.datasets.item import _TRUNCATE, make_item, truncate_window
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics, project
 from cass.training.config import load_config
@@ -72,7 +72,7 @@ def test_truncate_image_moves_one_edge_into_the_box():
 def _cut(ds, i, seed, aug=CUT_ALWAYS):
     """The window and the smaller image's box make_item will use, or None if no cut is made."""
     window = ds.window(i)
-    truncated = _truncated(window, ds.spec, aug, np.random.default_rng([*seed, _TRUNCATE]))
+    truncated = truncate_window(window, ds.spec, aug, np.random.default_rng([*seed, _TRUNCATE]))
     return window, None if truncated is None else truncated[0]
 
 
@@ -163,3 +163,18 @@ def test_truncation_settings_are_checked_and_reach_the_training_config():
     assert CUT_ALWAYS.active  # truncation alone is an active augmentation
     cfg = load_config(None, ["augment.truncate=true", "augment.truncate_max=0.3"])
     assert cfg.augment.truncate and cfg.augment.truncate_max == 0.3
+
+
+def test_the_truncation_rate_benchmark_counts_every_drawn_cut_once(ds):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "truncation_rate.py"
+    spec = importlib.util.spec_from_file_location("truncation_rate", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    counts = script.made_and_drawn(ds, samples=10**6, seed=1)  # every instance once
+    assert sum(d for _, d in counts.values()) == len(ds)
+    assert all(0 <= m <= d for m, d in counts.values())
+    assert 0 < sum(m for m, _ in counts.values()) < len(ds)  # some cuts made, some not
+    assert counts == script.made_and_drawn(ds, samples=10**6, seed=1)  # seeded

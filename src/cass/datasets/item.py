@@ -13,9 +13,8 @@ Steps:
    box would not fit in the smaller image or in the window, or would hold fewer than
    ``spec.min_points`` observed pixels. (The square of an object cut across its shorter
    axis reaches far along that axis, out of the window at the cache's context of 1.25:
-   tall objects are not cut from the side, wide ones not from above or below. Of 400 cuts
-   drawn on the generated train split, 159 were made: at ``truncate_probability`` 0.5
-   about one sample in five is cut.)
+   tall objects are not cut from the side, wide ones not from above or below;
+   ``benchmarks/truncation_rate.py`` counts the cuts made.)
 1. the crop box: the square around the instance's tight mask box enlarged by
    ``spec.margin`` (:func:`~cass.datasets.crops.square_box`), moved inside the image,
    jittered when augmenting;
@@ -59,7 +58,15 @@ from cass.datasets.crops import (
 from cass.datasets.window import InstanceWindow
 from cass.errors import InputError
 
-__all__ = ["InputSpec", "make_item", "resample_points", "RGB_MEAN", "RGB_STD", "normalize_rgb"]
+__all__ = [
+    "InputSpec",
+    "make_item",
+    "truncate_window",
+    "resample_points",
+    "RGB_MEAN",
+    "RGB_STD",
+    "normalize_rgb",
+]
 
 RGB_MEAN = np.array([0.51, 0.47, 0.44], np.float32)
 RGB_STD = np.array([0.29, 0.27, 0.28], np.float32)
@@ -132,10 +139,16 @@ def _square_in(
     return square_box(tight - corner, size, margin, scale, shift) + corner
 
 
-def _truncated(window: InstanceWindow, spec: InputSpec, aug: AugmentConfig, rng):
-    """The smaller image's box of a truncation, the instance's mask (window pixels) and
-    tight box (frame pixels) inside it; ``None`` when no cut is drawn or the cut is not
-    made (see the module doc, step 0)."""
+def truncate_window(
+    window: InstanceWindow, spec: InputSpec, aug: AugmentConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Draw a truncation of one instance (the module doc's step 0).
+
+    Returns:
+        ``(image_box (4,), mask, tight (4,))``: the smaller image's box and the instance's
+        tight box in frame pixels, its mask cut to the smaller image in window pixels; or
+        ``None`` when no cut is drawn or the cut is not made.
+    """
     image_box = truncate_image(window.tight, window.image_size, aug, rng)
     if image_box is None:
         return None
@@ -194,7 +207,7 @@ def make_item(
     image_box = np.array([0, 0, *window.image_size], np.int64)
     base_mask, tight = window.mask, window.tight
     if aug is not None and aug.truncate:
-        truncated = _truncated(window, spec, aug, rng(_TRUNCATE))
+        truncated = truncate_window(window, spec, aug, rng(_TRUNCATE))
         if truncated is not None:
             image_box, base_mask, tight = truncated
     base = _square_in(tight, image_box, spec.margin)
