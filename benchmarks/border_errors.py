@@ -21,11 +21,9 @@ from collections import defaultdict
 
 import numpy as np
 
-from cass.categories import is_symmetric
 from cass.errors import InputError
 from cass.evaluation.io import FrameResult, find_result_files, read_result_records, validate_record
-from cass.evaluation.iou import symmetric_box_iou
-from cass.evaluation.object_errors import object_errors
+from cass.evaluation.object_errors import gt_ious, object_errors
 
 #: the parts of a prediction that ``--swap`` replaces by the ground truth's
 SWAPS = ("size", "translation", "rotation", "rotation+translation")
@@ -58,12 +56,7 @@ def best_iou_with_true(frame: FrameResult, g: int, part: str | None = None) -> f
         RTs[:, :3, :3] = s_pred[:, None, None] * (gt_RT[:3, :3] / s_gt)[None]
     if part in ("translation", "rotation+translation"):
         RTs[:, :3, 3] = gt_RT[:3, 3]
-    k = len(cand)
-    sym = is_symmetric(int(frame.gt_class_ids[g]), bool(frame.gt_handle_visible[g]))
-    ious = symmetric_box_iou(
-        RTs, scales, np.repeat(gt_RT[None], k, 0), np.repeat(gt_scale[None], k, 0), np.full(k, sym)
-    )
-    return float(ious.max())
+    return float(gt_ious(frame, g, RTs, scales).max())
 
 
 def _records(directory):

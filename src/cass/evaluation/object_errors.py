@@ -15,9 +15,31 @@ from cass.evaluation.io import FrameResult
 from cass.evaluation.iou import symmetric_box_iou
 from cass.evaluation.pose_error import pose_errors
 
-__all__ = ["object_errors", "median_errors", "median_errors_markdown"]
+__all__ = ["object_errors", "gt_ious", "median_errors", "median_errors_markdown"]
 
 ERROR_KEYS = ("rot_deg", "trans_cm", "size_err_cm")
+
+
+def gt_ious(frame: FrameResult, g: int, pred_RTs: np.ndarray, pred_scales: np.ndarray):
+    """Legacy IoUs (with the NOCS symmetry rule) of ground truth ``g`` against posed boxes.
+
+    Args:
+        frame: the frame (ground truth ``g``'s pose, extents, class and handle).
+        g: the ground truth's index.
+        pred_RTs: ``(k, 4, 4)`` sRT of the boxes. pred_scales: ``(k, 3)`` their extents.
+
+    Returns:
+        ``(k,)`` float64.
+    """
+    k = len(pred_RTs)
+    sym = is_symmetric(int(frame.gt_class_ids[g]), bool(frame.gt_handle_visible[g]))
+    return symmetric_box_iou(
+        pred_RTs,
+        pred_scales,
+        np.repeat(frame.gt_RTs[g : g + 1], k, 0),
+        np.repeat(frame.gt_scales[g : g + 1], k, 0),
+        np.full(k, sym),
+    )
 
 
 def object_errors(frame: FrameResult) -> list[dict]:
@@ -40,14 +62,7 @@ def object_errors(frame: FrameResult) -> list[dict]:
         }
         cand = np.flatnonzero(frame.pred_class_ids == cid)
         if len(cand):
-            k = len(cand)
-            ious = symmetric_box_iou(
-                frame.pred_RTs[cand],
-                frame.pred_scales[cand],
-                np.repeat(frame.gt_RTs[g : g + 1], k, 0),
-                np.repeat(frame.gt_scales[g : g + 1], k, 0),
-                np.full(k, sym),
-            )
+            ious = gt_ious(frame, g, frame.pred_RTs[cand], frame.pred_scales[cand])
             best = cand[int(np.argmax(ious))]
             err = pose_errors(
                 frame.pred_RTs[best : best + 1], frame.gt_RTs[g : g + 1], np.array([sym])
