@@ -12,6 +12,7 @@ from cass.models import (
     check_batch,
     count_parameters,
     example_batch,
+    pool_votes,
 )
 
 ABLATIONS = [{}, {"no_cass": True}, {"no_dm": True}, {"no_vae": True}, {"no_bm": True}]
@@ -359,9 +360,10 @@ def test_cuda_forward_backward_and_predict():
     assert net.predict(b)["R"].device.type == "cuda"
 
 
+@pytest.mark.parametrize("radius", [0.0, 0.03], ids=["best_vote", "pooled"])
 @pytest.mark.parametrize("pixels", [False, True], ids=["geometry", "with_pixels"])
-def test_dense_head_keeps_the_most_confident_vote_of_every_point(pixels):
-    net = tiny(pose_head="dense", dense_points=5, dense_pixels=pixels)
+def test_dense_head_pools_the_votes_of_every_point(pixels, radius):
+    net = tiny(pose_head="dense", dense_points=5, dense_pixels=pixels, vote_radius=radius)
     b = batch_for(net, B=3, S=32)
     net(b, 3)
     net.eval()
@@ -370,9 +372,13 @@ def test_dense_head_keeps_the_most_confident_vote_of_every_point(pixels):
     votes = pose.votes
     assert votes.R.shape == (3, P, 3, 3) and votes.confidence.shape == (3, P)  # all points
     best = votes.confidence.argmax(1)
-    for row in range(3):
-        torch.testing.assert_close(pose.R[row], votes.R[row, best[row]])
-        torch.testing.assert_close(pose.t[row], votes.offset[row, best[row]])
+    R, t = pool_votes(votes.R, votes.offset, votes.confidence, radius)
+    torch.testing.assert_close(pose.R, R)
+    torch.testing.assert_close(pose.t, t)
+    if radius == 0:  # DenseFusion's rule
+        for row in range(3):
+            torch.testing.assert_close(pose.R[row], votes.R[row, best[row]])
+            torch.testing.assert_close(pose.t[row], votes.offset[row, best[row]])
     pred = net.predict(b)
     torch.testing.assert_close(pred["R"], pose.R)
     torch.testing.assert_close(pred["confidence"], votes.confidence[torch.arange(3), best])

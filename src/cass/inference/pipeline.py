@@ -41,8 +41,9 @@ __all__ = [
 # not mix results made before with new ones (2: table="snap" checks lying objects' ends;
 # 3: ICP keeps the translation along the direction it hardly constrains, ICP_LOCK_WEAK;
 # 4: table="snap" turns a standing mug to face the handle its depth shows; 5: and a lying
-# mug, after choosing its end).
-PIPELINE_REVISION = 5
+# mug, after choosing its end; 6: the dense head's pose is its pooled votes,
+# model.vote_radius, which changes a checkpoint's output without changing its file).
+PIPELINE_REVISION = 6
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (

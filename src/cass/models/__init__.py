@@ -6,7 +6,7 @@ Public API::
     CassNet, count_parameters                 the assembled network
     PointNetEncoder, FoldingDecoder, PhotometricCNN, PhotometricFeature,
     RGBDEncoder, ShapeVAE, LatentHead, Latent, PoseHead, PoseOutput,
-    DensePoseHead, DenseOutput
+    DensePoseHead, DenseOutput, pool_votes      (one pose from the dense head's votes)
     check_batch, example_batch, KEYS_STAGE, KEYS_SHAPES, KEYS_PREDICT   the batch contract
 
 Losses are in :mod:`cass.losses`.
@@ -21,6 +21,7 @@ from cass.models.pointnet import PointNetEncoder
 from cass.models.pose_head import DenseOutput, DensePoseHead, PoseHead, PoseOutput
 from cass.models.rgbd_encoder import RGBDEncoder
 from cass.models.vae import Latent, LatentHead, ShapeVAE
+from cass.models.votes import pool_votes
 
 __all__ = [
     "KEYS_PREDICT",
@@ -45,5 +46,6 @@ __all__ = [
     "count_parameters",
     "example_batch",
     "gather_pixels",
+    "pool_votes",
     "template_points",
 ]

@@ -10,7 +10,7 @@ Data flow (paper sections 3.1-3.3)::
     [F_vf, F_pho, F_geo] --PoseHead--> R, offset;  t = centroid + offset
     or (pose_head: dense) [F_geo per point, F_vf, F_pho, F_geo (, colour per point with
         dense_pixels)] --DensePoseHead--> a vote (R, offset, confidence) per point;
-        t = point + offset; the most confident wins
+        t = point + offset; pooled into one pose (votes.pool_votes, model.vote_radius)
 
 Training runs in three stages (paper 3.4): 1 trains the VAE, decoder and RGB-D encoder on
 L_CASS; 2 freezes them and trains F_pho's CNN and the pose head on L_pose; 3 fine-tunes
@@ -43,6 +43,7 @@ from cass.models.pointnet import PointNetEncoder, pool_points
 from cass.models.pose_head import DenseOutput, DensePoseHead, PoseHead
 from cass.models.rgbd_encoder import RGBDEncoder
 from cass.models.vae import Latent, ShapeVAE
+from cass.models.votes import pool_votes
 
 __all__ = ["CassNet", "count_parameters"]
 
@@ -370,9 +371,8 @@ class CassNet(nn.Module):
             border,
         )
         votes = votes._replace(offset=points + votes.offset)  # translation of each vote
-        best = votes.confidence.argmax(dim=1)
-        rows = torch.arange(points.shape[0], device=points.device)
-        return _Pose(votes.R[rows, best], votes.offset[rows, best], votes)
+        R, t = pool_votes(votes.R, votes.offset, votes.confidence, self.cfg.vote_radius)
+        return _Pose(R, t, votes)
 
     def _pose_loss(self, pose: _Pose, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
         """L_pose (and its rotation term, if weighted); for dense votes, DenseFusion's
@@ -426,8 +426,8 @@ class CassNet(nn.Module):
             ``"size"`` ``(B, 3)`` its axis-aligned extent ``max - min`` per axis (the
             release reports ``2 * max|x|``, which equals it only for a cloud centred on
             its box); ``"code"`` ``(B, N)`` the CASS code (posterior mean);
-            ``"confidence"`` ``(B,)`` in (0, 1], the dense head's confidence in the vote it
-            chose (trained to fall as that vote's pose loss rises; 1 for the global head,
+            ``"confidence"`` ``(B,)`` in (0, 1], the dense head's highest vote confidence
+            (trained to fall as that vote's pose loss rises; 1 for the global head,
             which has none).
         """
         check_batch(batch, KEYS_PREDICT)
@@ -437,7 +437,7 @@ class CassNet(nn.Module):
         if pose.votes is None:
             confidence = pose.t.new_ones(pose.t.shape[0])
         else:
-            confidence = pose.votes.confidence.amax(dim=1)  # the chosen vote's
+            confidence = pose.votes.confidence.amax(dim=1)
         return {
             "R": pose.R,
             "t": pose.t,

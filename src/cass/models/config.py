@@ -99,7 +99,7 @@ class ModelConfig:
             point's F_geo feature, concatenated with the global [F_vf, F_pho, F_geo], gives
             a rotation, a translation offset from that point and a confidence; training
             weighs each vote's L_pose by its confidence, minus ``confidence_weight * log
-            c``, and inference keeps the most confident vote. A pooled feature averages
+            c``, and inference pools the votes (``vote_radius``). A pooled feature averages
             away small asymmetric parts (a mug's handle, a camera's lens); per-point votes
             near them still see them. On the bundled model's frozen F_vf and F_pho with a
             separate max-pooled PointNet for F_geo (3,000 steps at batch 32, a scratch
@@ -131,6 +131,12 @@ class ModelConfig:
             to bound the cost); inference uses every observed point.
         confidence_weight: ``w`` of the dense head's ``- w * log c`` term (DenseFusion
             0.015).
+        vote_radius: how the dense head's votes give one pose (metres; our addition,
+            :func:`cass.models.votes.pool_votes`): the confidence-weighted mean of the
+            votes within this distance of their median translation, or, with 0,
+            DenseFusion's most confident vote. It changes no weights, so it applies to
+            checkpoints trained before it. Measured on the bundled model (val300, GT
+            masks, network alone): the median translation error 0.86 to 0.66 cm (README).
         num_classes: number of object classes; class ids are ``1..num_classes``.
         kl_weight: beta, the weight of the KL term in L_CASS. Chamfer is in square metres
             and the KL in nats summed over channels, so beta is small. A short experiment
@@ -197,6 +203,7 @@ class ModelConfig:
     border_inputs: bool = False
     dense_points: int = 64
     confidence_weight: float = 0.015
+    vote_radius: float = 0.03
     num_classes: int = 6
     kl_weight: float = 1e-6
     logvar_init: float = -4.0
@@ -274,6 +281,7 @@ class ModelConfig:
             "rot_weight",
             "code_weight",
             "confidence_weight",
+            "vote_radius",
         ):
             if getattr(self, name) < 0:
                 raise InputError(f"model config key {name!r}: expected >= 0")
