@@ -360,7 +360,7 @@ def test_cuda_forward_backward_and_predict():
     assert net.predict(b)["R"].device.type == "cuda"
 
 
-@pytest.mark.parametrize("radius", [0.0, 0.03], ids=["best_vote", "pooled"])
+@pytest.mark.parametrize("radius", [0.0, 1.0], ids=["best_vote", "pooled"])
 @pytest.mark.parametrize("pixels", [False, True], ids=["geometry", "with_pixels"])
 def test_dense_head_pools_the_votes_of_every_point(pixels, radius):
     net = tiny(pose_head="dense", dense_points=5, dense_pixels=pixels, vote_radius=radius)
@@ -375,10 +375,9 @@ def test_dense_head_pools_the_votes_of_every_point(pixels, radius):
     R, t = pool_votes(votes.R, votes.offset, votes.confidence, radius)
     torch.testing.assert_close(pose.R, R)
     torch.testing.assert_close(pose.t, t)
-    if radius == 0:  # DenseFusion's rule
-        for row in range(3):
-            torch.testing.assert_close(pose.R[row], votes.R[row, best[row]])
-            torch.testing.assert_close(pose.t[row], votes.offset[row, best[row]])
+    for row in range(3):
+        same = torch.equal(pose.t[row], votes.offset[row, best[row]])
+        assert same == (radius == 0)  # pooled: a mean, not the best vote (DenseFusion's)
     pred = net.predict(b)
     torch.testing.assert_close(pred["R"], pose.R)
     torch.testing.assert_close(pred["confidence"], votes.confidence[torch.arange(3), best])

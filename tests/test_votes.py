@@ -71,6 +71,30 @@ def test_a_row_with_no_vote_near_the_median_keeps_its_most_confident_vote():
     assert torch.equal(R1[0], R[0, 1]) and torch.equal(t1[0], t[0, 1])
 
 
+def test_one_row_falls_back_while_the_next_pools():
+    # row 0: spread out, no vote near its median; row 1: two close votes, pooled
+    t = torch.tensor(
+        [[[0.2, 0, 1], [0, 0.2, 1], [-0.2, -0.2, 1]], [[0, 0, 1], [0.01, 0, 1], [0.5, 0, 1]]],
+        dtype=torch.float64,
+    )
+    R = torch.stack([_rz([0.1, 0.7, 0.4]), _rz([0.0, 0.2, 1.0])])
+    c = torch.tensor([[0.1, 0.6, 0.2], [0.5, 0.5, 0.9]], dtype=torch.float64)
+    R1, t1 = pool_votes(R, t, c, radius=0.05)
+    assert torch.equal(R1[0], R[0, 1]) and torch.equal(t1[0], t[0, 1])
+    assert torch.allclose(t1[1], torch.tensor([0.005, 0, 1], dtype=torch.float64))
+    assert torch.allclose(R1[1], _rz([0.1])[0], atol=1e-12)
+
+
+def test_half_precision_votes_pool_in_float32_and_keep_their_dtype():
+    R = _rz([0.0, 0.2]).unsqueeze(0).half()
+    t = torch.tensor([[[0.0, 0, 1], [0.01, 0, 1]]]).half()
+    c = torch.tensor([[0.0, 0.0]]).half()  # underflowed confidences: equal weights, no NaN
+    R1, t1 = pool_votes(R, t, c, radius=0.03)
+    assert R1.dtype == t1.dtype == torch.float16
+    assert torch.allclose(R1[0].float(), _rz([0.1])[0].float(), atol=2e-3)
+    assert torch.allclose(t1[0].float(), torch.tensor([0.005, 0, 1]), atol=2e-3)
+
+
 def test_rows_are_pooled_independently_and_the_shapes_hold():
     B, S = 3, 7
     R = torch.as_tensor(Rotation.random(B * S, random_state=1).as_matrix()).view(B, S, 3, 3)

@@ -427,8 +427,9 @@ class CassNet(nn.Module):
             release reports ``2 * max|x|``, which equals it only for a cloud centred on
             its box); ``"code"`` ``(B, N)`` the CASS code (posterior mean);
             ``"confidence"`` ``(B,)`` in (0, 1], the dense head's highest vote confidence
-            (trained to fall as that vote's pose loss rises; 1 for the global head,
-            which has none).
+            (trained to fall as that vote's pose loss rises; with pooled votes it is not
+            the confidence of the returned pose itself; 1 for the global head, which has
+            none).
         """
         check_batch(batch, KEYS_PREDICT)
         rgbd = self.rgbd_encoder(batch["rgb"], batch["choose"], batch["points"])

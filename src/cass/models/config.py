@@ -133,10 +133,12 @@ class ModelConfig:
             0.015).
         vote_radius: how the dense head's votes give one pose (metres; our addition,
             :func:`cass.models.votes.pool_votes`): the confidence-weighted mean of the
-            votes within this distance of their median translation, or, with 0,
-            DenseFusion's most confident vote. It changes no weights, so it applies to
-            checkpoints trained before it. Measured on the bundled model (val300, GT
-            masks, network alone): the median translation error 0.86 to 0.66 cm (README).
+            votes within this distance of their per-axis median translation (the most
+            confident vote when none is), or, with 0, DenseFusion's most confident vote.
+            It changes no weights, so it applies to checkpoints trained before it; for
+            the old rule, build the net from ``config.replace(vote_radius=0.0)``. Measured
+            on the bundled model (val300, GT masks, network + confidence): the median
+            translation error 0.86 to 0.66 cm (README).
         num_classes: number of object classes; class ids are ``1..num_classes``.
         kl_weight: beta, the weight of the KL term in L_CASS. Chamfer is in square metres
             and the KL in nats summed over channels, so beta is small. A short experiment
