@@ -1,12 +1,14 @@
 # The bundled model's architecture trained from scratch in one command, about 90 minutes
-# of steps on this 2-core machine (2 threads, idle: about 0.8 s per iteration in stage 1
-# and 1.0 s in stage 2, plus a few minutes to load the data): the cpu
+# of steps on this 2-core machine (2 threads, idle: about 0.6 s per iteration in both
+# stages, plus a few minutes to load the data and validate): the cpu
 # preset with the dense pose head whose votes see their own pixel (model.dense_pixels), a
 # separate max-pooled PointNet for the pose features (no_dm, geo_pool), a mean+max-pooled
 # RGB-D encoder, view-canonical end-over-end targets, lying instances drawn 4x and
 # mask/crop augmentation. Stage 3 is off: fine-tuning everything after stage 2 lowered
-# every val AP (README). The bundled weights came from a longer warm-started chain of
-# these stages (README, "The bundled model"); the README compares the two.
+# every val AP (README). Stage 2 runs 5,000 iterations (lr 3e-4, 3e-5 from 2,200, 3e-6
+# from 4,400): against 3,000 it raised all eight val APs of the network alone (session
+# 19). The bundled weights came from a longer warm-started chain of these stages
+# (README, "The bundled model"); the README compares the two.
 model_preset: cpu
 seed: 0
 device: auto
@@ -30,7 +32,7 @@ augment:
   depth_noise: false
 schedule:
   stage1: 3000
-  stage2: 3000
+  stage2: 5000
   stage3: 0
   batch_size: 16
   log_every: 50
