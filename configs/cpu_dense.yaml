@@ -1,6 +1,7 @@
-# The bundled model's architecture trained from scratch in one command, about 90 minutes
+# The bundled model's architecture trained from scratch in one command, about 80 minutes
 # of steps on this 2-core machine (2 threads, idle: about 0.6 s per iteration in both
-# stages, plus a few minutes to load the data and validate): the cpu
+# stages), plus loading the data and validating (87 minutes from config.yaml to
+# model.pt in session 19, partly beside other jobs): the cpu
 # preset with the dense pose head whose votes see their own pixel (model.dense_pixels), a
 # separate max-pooled PointNet for the pose features (no_dm, geo_pool), a mean+max-pooled
 # RGB-D encoder, view-canonical end-over-end targets, lying instances drawn 4x and
