@@ -113,6 +113,27 @@ def test_stage_three_fine_tunes_at_a_scaled_learning_rate():
     assert lrs == pytest.approx([2e-4, 2e-4, 5e-5])
 
 
+def test_stage_two_may_decay_on_its_own_period():
+    from cass.training.trainer import _stage_optimizer, build_model
+
+    overrides = ["optim.lr=1e-3", "optim.decay_every=3", "optim.stage2_decay_every=5"]
+    cfg = load_config(CONFIGS / "tiny.yaml", overrides)
+    net, _ = build_model(cfg)
+    schedules = {}
+    for stage in (1, 2, 3):
+        net.set_stage(stage)
+        optimizer, scheduler = _stage_optimizer(net, cfg, stage)
+        lrs = []
+        for _ in range(6):
+            lrs.append(optimizer.param_groups[0]["lr"])
+            optimizer.step()
+            scheduler.step()
+        schedules[stage] = lrs
+    assert schedules[1] == pytest.approx([1e-3] * 3 + [1e-4] * 3)
+    assert schedules[2] == pytest.approx([1e-3] * 5 + [1e-4])
+    assert schedules[3] == pytest.approx([1e-4] * 3 + [1e-5] * 3)  # stage3_lr_scale 0.1
+
+
 def test_tiny_run_writes_every_artefact(data, tmp_path):
     out = tmp_path / "run"
     result = train(tiny(data), out, progress=False)

@@ -55,6 +55,7 @@ class OptimConfig:
     beta2: float = 0.999
     weight_decay: float = 1e-6
     decay_every: int = 40000  # iterations; the learning rate is multiplied by decay_gamma
+    stage2_decay_every: int = 0  # stage 2's own decay period (0: decay_every)
     decay_gamma: float = 0.1
     grad_clip: float = 0.0  # 0: off
     stage3_lr_scale: float = 0.1  # stage 3 fine-tunes at lr * this (1.0 degraded shapes)

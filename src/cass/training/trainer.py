@@ -223,11 +223,14 @@ def _stage_optimizer(net, cfg: TrainConfig, stage: int):
     params = [p for m in net.stage_modules(stage) for p in m.parameters() if p.requires_grad]
     o = cfg.optim
     lr = o.lr * (o.stage3_lr_scale if stage == 3 else 1.0)
+    decay_every = o.decay_every
+    if stage == 2 and o.stage2_decay_every > 0:
+        decay_every = o.stage2_decay_every
     optimizer = torch.optim.Adam(
         params, lr=lr, betas=(o.beta1, o.beta2), weight_decay=o.weight_decay
     )
     scheduler = torch.optim.lr_scheduler.StepLR(
-        optimizer, step_size=max(o.decay_every, 1), gamma=o.decay_gamma
+        optimizer, step_size=max(decay_every, 1), gamma=o.decay_gamma
     )
     return optimizer, scheduler
 
