@@ -1,15 +1,16 @@
-# The bundled model's architecture trained from scratch in one command, about 80 minutes
+# The bundled model's architecture trained from scratch in one command, about 110 minutes
 # of steps on this 2-core machine (2 threads, idle: about 0.6 s per iteration in both
-# stages), plus loading the data and validating (87 minutes from config.yaml to
-# model.pt in session 19, partly beside other jobs): the cpu
-# preset with the dense pose head whose votes see their own pixel (model.dense_pixels), a
-# separate max-pooled PointNet for the pose features (no_dm, geo_pool), a mean+max-pooled
-# RGB-D encoder, view-canonical end-over-end targets, lying instances drawn 4x and
-# mask/crop augmentation. Stage 3 is off: fine-tuning everything after stage 2 lowered
-# every val AP (README). Stage 2 runs 5,000 iterations (lr 3e-4, 3e-5 from 2,200, 3e-6
-# from 4,400): against 3,000 it raised all eight val APs of the network alone (session
-# 19). The bundled weights came from a longer warm-started chain of these stages
-# (README, "The bundled model"); the README compares the two.
+# stages; session 21), plus loading the data and validating: the cpu preset with the
+# dense pose head whose votes see their own pixel (model.dense_pixels), a separate
+# max-pooled PointNet for the pose features (no_dm, geo_pool), a mean+max-pooled RGB-D
+# encoder, view-canonical end-over-end targets, lying instances drawn 4x and mask/crop
+# augmentation. Stage 3 is off: fine-tuning everything after stage 2 lowered every val AP
+# (README). Stage 1: 3,000 iterations, lr 3e-4, x0.1 at 2,200. Stage 2: 8,000 iterations,
+# lr 3e-4, x0.1 at 5,000 (optim.stage2_decay_every); against session 19's 5,000 (decays at
+# 2,200 and 4,400) it raised all eight val APs of the network alone and halved the
+# cameras' median rotation error (session 21). The bundled weights came from a longer
+# warm-started chain of these stages (README, "The bundled model"); the README compares
+# the two.
 model_preset: cpu
 seed: 0
 device: auto
@@ -33,7 +34,7 @@ augment:
   depth_noise: false
 schedule:
   stage1: 3000
-  stage2: 5000
+  stage2: 8000
   stage3: 0
   batch_size: 16
   log_every: 50
@@ -42,4 +43,5 @@ schedule:
 optim:
   lr: 0.0003
   decay_every: 2200
+  stage2_decay_every: 5000
   stage3_lr_scale: 0.1
