@@ -22,7 +22,7 @@ from cass.datasets.crops import (
     window_box,
 )
 from cass.datasets.generate import GenerateConfig, generate
-from cass.datasets.instance_cache import build_instance_cache
+from cass.datasets.instance_cache import InstanceCache, build_instance_cache
 from cass.datasets.instances import InstanceDataset, collate_instances
 from cass.datasets.item import RGB_MEAN, RGB_STD, InputSpec, make_item
 from cass.datasets.reader import NocsDataset
@@ -422,6 +422,32 @@ def test_cache_build_resumes_after_an_interruption(root, tmp_path, monkeypatch):
     direct = InstanceDataset(root, "train", cache="off", **KW)
     assert done.uses_cache
     assert all(_equal(done[i], direct[i]) for i in range(len(done)))
+
+
+def test_open_shards_are_reused_and_the_least_recent_closed(root, tmp_path, monkeypatch):
+    build_instance_cache(root, "train", cache_root=tmp_path, frames_per_shard=1, progress=False)
+    opened = []
+    real_load = instance_cache.np.load
+
+    def counting_load(path, *args, **kwargs):
+        opened.append(Path(path).name)
+        return real_load(path, *args, **kwargs)
+
+    monkeypatch.setattr(instance_cache.np, "load", counting_load)
+    ds = InstanceDataset(root, "train", cache_root=tmp_path, **KW)
+    for _ in range(2):
+        for i in range(len(ds)):
+            ds[i]
+    n_shards = len(list((tmp_path / "train").glob("shard_*.npz")))
+    shards = [name for name in opened if name.startswith("shard_")]
+    assert len(shards) == len(set(shards)) == n_shards  # each opened once, then reused
+    monkeypatch.setattr(InstanceCache, "MAX_OPEN", 2)
+    ds = InstanceDataset(root, "train", cache_root=tmp_path, **KW)
+    for i in range(len(ds)):
+        ds[i]
+    held = list(ds.cache._open.values())
+    assert list(ds.cache._open) == [n_shards - 2, n_shards - 1]
+    assert all(z.fid is not None for z in held)
 
 
 def test_a_corrupt_shard_is_named(root, tmp_path):
