@@ -132,6 +132,10 @@ def test_stage_two_may_decay_on_its_own_period():
     assert schedules[1] == pytest.approx([1e-3] * 3 + [1e-4] * 3)
     assert schedules[2] == pytest.approx([1e-3] * 5 + [1e-4])
     assert schedules[3] == pytest.approx([1e-4] * 3 + [1e-5] * 3)  # stage3_lr_scale 0.1
+    with pytest.raises(InputError, match=r"optim\.stage2_decay_every=-1"):
+        load_config(CONFIGS / "tiny.yaml", ["optim.stage2_decay_every=-1"])
+    with pytest.raises(InputError, match=r"optim\.decay_every=0"):
+        load_config(CONFIGS / "tiny.yaml", ["optim.decay_every=0"])
 
 
 def test_tiny_run_writes_every_artefact(data, tmp_path):

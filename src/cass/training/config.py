@@ -60,6 +60,15 @@ class OptimConfig:
     grad_clip: float = 0.0  # 0: off
     stage3_lr_scale: float = 0.1  # stage 3 fine-tunes at lr * this (1.0 degraded shapes)
 
+    def __post_init__(self) -> None:
+        if self.decay_every < 1:
+            raise InputError(f"optim.decay_every={self.decay_every}: expected >= 1 iteration")
+        if self.stage2_decay_every < 0:
+            raise InputError(
+                f"optim.stage2_decay_every={self.stage2_decay_every}: expected >= 1 "
+                "iteration, or 0 for optim.decay_every"
+            )
+
 
 @dataclass
 class ScheduleConfig:

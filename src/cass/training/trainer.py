@@ -230,7 +230,7 @@ def _stage_optimizer(net, cfg: TrainConfig, stage: int):
         params, lr=lr, betas=(o.beta1, o.beta2), weight_decay=o.weight_decay
     )
     scheduler = torch.optim.lr_scheduler.StepLR(
-        optimizer, step_size=max(decay_every, 1), gamma=o.decay_gamma
+        optimizer, step_size=decay_every, gamma=o.decay_gamma
     )
     return optimizer, scheduler
 
