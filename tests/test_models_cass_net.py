@@ -495,6 +495,19 @@ def test_flip_canonical_turns_the_targets_of_the_flipping_categories_only(head):
     # the targets that changed are exactly the flipping categories' rows facing away
     changed = (canonical["R"] - b["R"]).abs().amax(dim=(1, 2)) > 0
     assert torch.equal(changed, flips & away)
+    # the logged rot_err measures against the same target: a prediction of the turned
+    # target is no error, where the untouched target counts the half turn (pi) per row
+    from cass.models.cass_net import _pose_errors
+
+    hit = _Pose(canonical["R"], t, None)
+    err = _pose_errors(hit, b, net._rotation_target(b))["rot_err"]
+    torch.testing.assert_close(err, torch.tensor(0.0), atol=2e-3, rtol=0)
+    torch.testing.assert_close(
+        _pose_errors(hit, b, plain._rotation_target(b))["rot_err"],
+        torch.tensor(torch.pi * int(changed.sum()) / 6),
+        atol=2e-3,
+        rtol=0,
+    )
 
 
 @pytest.mark.parametrize("head", ["global", "dense"])

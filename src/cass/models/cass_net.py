@@ -241,7 +241,8 @@ class CassNet(nn.Module):
         with ``no_bm``, squared L2 distance summed over channels between the RGB-D code
         and the detached 3D code of ``model_points``; ``pose``: mean ADD / ADD-S (m) with
         ``model_points``, plus ``rot_weight * rot`` (``rot``: :func:`rotation_loss`);
-        ``rot_err`` (rad; for symmetric rows the angle between the y axes) and
+        ``rot_err`` (rad, against the loss's target, so with ``flip_canonical`` the
+        turned one; for symmetric rows the angle between the y axes) and
         ``trans_err`` (m) diagnostics.
 
         Args:
@@ -298,7 +299,7 @@ class CassNet(nn.Module):
                 out["rot"] = lrot.detach()
             loss = loss + (cfg.pose_weight if stage == 3 else 1.0) * lp
             out["pose"] = lp.detach()
-            out.update(_pose_errors(pose, batch))
+            out.update(_pose_errors(pose, batch, self._rotation_target(batch)))
         out["loss"] = loss
         return out
 
@@ -374,15 +375,21 @@ class CassNet(nn.Module):
         R, t = pool_votes(votes.R, votes.offset, votes.confidence, self.cfg.vote_radius)
         return _Pose(R, t, votes)
 
+    def _rotation_target(self, batch: dict[str, Tensor]) -> Tensor:
+        """``(B, 3, 3)`` the rotation the pose loss trains towards: ``batch["R"]``, with
+        ``flip_canonical`` turned end over end to face the camera for ``flip_categories``."""
+        if not self.cfg.flip_canonical:
+            return batch["R"]
+        flips = torch.isin(batch["class_id"], self.flip_ids)
+        return view_canonical_flip(batch["R"], batch["t"], flips)
+
     def _pose_loss(self, pose: _Pose, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
         """L_pose (and its rotation term, if weighted); for dense votes, DenseFusion's
         confidence-weighted mean ``mean(L_s * c_s - w * log c_s)`` over the votes. With
         ``flip_canonical`` the ``flip_categories``' targets are turned to face the camera."""
         cfg = self.cfg
-        model_points, R_gt, t_gt, sym = (batch[k] for k in ("model_points", "R", "t", "symmetric"))
-        if cfg.flip_canonical:
-            flips = torch.isin(batch["class_id"], self.flip_ids)
-            R_gt = view_canonical_flip(R_gt, t_gt, flips)
+        model_points, t_gt, sym = (batch[k] for k in ("model_points", "t", "symmetric"))
+        R_gt = self._rotation_target(batch)
         if pose.votes is None:
             R, t = pose.R, pose.t
         else:
@@ -481,8 +488,9 @@ def _mixed_kl(lats: list[Latent]) -> Tensor:
 
 
 @torch.no_grad()
-def _pose_errors(pose: _Pose, batch: dict[str, Tensor]) -> dict[str, Tensor]:
-    R, R_gt, sym = pose.R, batch["R"], batch["symmetric"]
+def _pose_errors(pose: _Pose, batch: dict[str, Tensor], R_gt: Tensor) -> dict[str, Tensor]:
+    """``rot_err`` (rad) against ``R_gt`` ``(B, 3, 3)``, the loss's target; ``trans_err`` (m)."""
+    R, sym = pose.R, batch["symmetric"]
     cos_full = ((R * R_gt).sum(dim=(1, 2)) - 1.0) / 2.0
     cos_y = (R[:, :, 1] * R_gt[:, :, 1]).sum(dim=1)
     cos = torch.where(sym, cos_y, cos_full).clamp(-1.0, 1.0)
