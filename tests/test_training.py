@@ -510,18 +510,52 @@ def test_exported_weights_hold_what_inference_needs_and_load(data, tmp_path):
 def test_lying_repeat_draws_lying_instances_more_often(data, tmp_path):
     from cass.datasets.instances import InstanceDataset
     from cass.training.distributed import DistInfo
-    from cass.training.trainer import oversample_lying
+    from cass.training.trainer import oversample
 
     ds = InstanceDataset(data, "train", crop_size=32, n_points=64, n_model_points=64)
+    cats = list(NAMES)
     lying = ds.tilts() > 45
     assert 0 < lying.sum() < len(ds)
-    assert oversample_lying(ds, 1, DistInfo()) is ds
-    view = oversample_lying(ds, 3, DistInfo())
+    assert oversample(ds, 1, "", cats, DistInfo()) is ds
+    view = oversample(ds, 3, "", cats, DistInfo())
     assert len(view) == len(ds) + 2 * lying.sum()
     assert (np.bincount(view.source, minlength=len(ds)) == np.where(lying, 3, 1)).all()
     for bad in (0, 2.5, True):
         with pytest.raises(InputError, match="data.lying_repeat"):
-            oversample_lying(ds, bad, DistInfo())
+            oversample(ds, bad, "", cats, DistInfo())
     out = tmp_path / "run"
     train(tiny(data, "data.lying_repeat=3", "schedule.stage3=0"), out, progress=False)
     assert load_checkpoint(out / "checkpoint.pt")["loader"]["n_instances"] == len(view)
+
+
+def test_category_repeat_draws_chosen_categories_more_often(data, tmp_path):
+    from cass.categories import by_name
+    from cass.datasets.instances import InstanceDataset
+    from cass.training.distributed import DistInfo
+    from cass.training.trainer import oversample, parse_category_repeat
+
+    ds = InstanceDataset(data, "train", crop_size=32, n_points=64, n_model_points=64)
+    cats = list(NAMES)
+    camera, mug = by_name("camera").id, by_name("mug").id
+    assert parse_category_repeat("camera:2, MUG:3", cats) == {camera: 2, mug: 3}
+    assert oversample(ds, 1, "camera:1", cats, DistInfo()) is ds
+    lying = ds.tilts() > 45
+    view = oversample(ds, 2, "camera:2,mug:3", cats, DistInfo())
+    # a naive count per item: 2 if lying, times its category's count
+    expected = [
+        (2 if lying[i] else 1) * {camera: 2, mug: 3}.get(int(c), 1)
+        for i, c in enumerate(ds.class_ids)
+    ]
+    assert (np.bincount(view.source, minlength=len(ds)) == np.array(expected)).all()
+    assert bool(np.isin(ds.class_ids, [camera, mug]).any())  # the check is not idle
+    for bad, match in (
+        ("camera", "category:count"),
+        ("camera:0", "category:count"),
+        ("camera:x", "category:count"),
+        ("cup:2", "unknown category 'cup'"),
+        ("bowl:2", "not among data.categories"),
+    ):
+        with pytest.raises(InputError, match=match):
+            oversample(ds, 1, bad, [c for c in cats if c != "bowl"], DistInfo())
+    with pytest.raises(InputError, match="data.category_repeat"):
+        train(tiny(data, "data.category_repeat=cup:2"), tmp_path / "bad", progress=False)

@@ -41,6 +41,7 @@ class DataConfig:
     shapes_per_category: int = 200  # canonical training shapes (train-split seeds)
     rgbd_per_batch: int = 4  # the rest of the batch are canonical 3D shapes
     lying_repeat: int = 1  # draw instances lying on their side this many times per epoch
+    category_repeat: str = ""  # e.g. "camera:2,mug:2": those categories' instances drawn 2x
     augment: bool = True  # master switch; the `augment` section picks the transforms
     num_workers: int = 0
     val_instances: int = 200  # instances scored at each validation (0: all)

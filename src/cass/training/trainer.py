@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from cass.atomic import atomic_write_text
-from cass.categories import resolve
+from cass.categories import by_id, by_name, resolve
 from cass.errors import InputError
 from cass.training import distributed
 from cass.training.checkpoint import (
@@ -121,25 +121,74 @@ def build_instances(
     return dataset
 
 
-def oversample_lying(instances, repeat: int, info: distributed.DistInfo):
-    """A view of ``instances`` in which those lying on their side (``y`` axis more than
-    :data:`~cass.geometry.rest_pose.LYING_TILT_DEG` from the frame's table normal) occur
-    ``repeat`` times per epoch (``repeat == 1``: ``instances`` itself)."""
+def parse_category_repeat(spec: str, categories: Sequence[str]) -> dict[int, int]:
+    """``data.category_repeat``, e.g. ``"camera:2,mug:2"``, as ``{class id: repeats}``.
+
+    Raises:
+        InputError: on a malformed entry, an unknown category or one the run does not
+            train (``categories``), or a count that is not an integer >= 1.
+    """
+    out: dict[int, int] = {}
+    for entry in (e.strip() for e in str(spec).split(",")):
+        if not entry:
+            continue
+        name, sep, count = entry.partition(":")
+        key = f"config data.category_repeat={spec!r}"
+        if not sep or not count.strip().isdigit() or int(count) < 1:
+            raise InputError(f"{key}: expected 'category:count' entries, count >= 1; got {entry!r}")
+        try:
+            cat = by_name(name)
+        except InputError as exc:
+            raise InputError(f"{key}: {exc}") from None
+        if cat.name not in categories:
+            raise InputError(f"{key}: {cat.name} is not among data.categories {list(categories)}")
+        out[cat.id] = int(count)
+    return out
+
+
+def oversample(
+    instances,
+    lying_repeat: int,
+    category_repeat: str,
+    categories: Sequence[str],
+    info: distributed.DistInfo,
+):
+    """A view of ``instances`` in which some occur several times per epoch: those lying on
+    their side (``y`` axis more than :data:`~cass.geometry.rest_pose.LYING_TILT_DEG` from
+    the frame's table normal) ``lying_repeat`` times, those of the categories in
+    ``category_repeat`` (:func:`parse_category_repeat`; ``categories``: the run's) that
+    many times, and a lying instance of such a category the product. No repeats:
+    ``instances`` itself."""
     from cass.datasets.oversample import RepeatedItems
     from cass.geometry.rest_pose import LYING_TILT_DEG
 
+    repeat = lying_repeat
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
         raise InputError(f"config data.lying_repeat={repeat!r}: expected an integer >= 1")
-    if repeat == 1:
+    per_class = parse_category_repeat(category_repeat, categories)
+    repeats = np.ones(len(instances), np.int64)
+    lying = None
+    if repeat > 1:
+        lying = instances.tilts() > LYING_TILT_DEG
+        repeats[lying] *= repeat
+    for cid, count in per_class.items():
+        repeats[instances.class_ids == cid] *= count
+    if (repeats == 1).all():
         return instances
-    lying = instances.tilts() > LYING_TILT_DEG
-    view = RepeatedItems(instances, np.where(lying, repeat, 1))
+    view = RepeatedItems(instances, repeats)
     if info.is_main:
-        share = repeat * int(lying.sum()) / len(view)
-        print(
-            f"data.lying_repeat={repeat}: {int(lying.sum())} of {len(lying)} training "
-            f"instances lie on their side and make {share:.0%} of the draws"
-        )
+        if lying is not None:
+            share = repeats[lying].sum() / len(view)
+            print(
+                f"data.lying_repeat={repeat}: {int(lying.sum())} of {len(lying)} training "
+                f"instances lie on their side and make {share:.0%} of the draws"
+            )
+        for cid, count in per_class.items():
+            rows = instances.class_ids == cid
+            print(
+                f"data.category_repeat: {int(rows.sum())} {by_id(cid).name} instances "
+                f"drawn {count}x make {repeats[rows].sum() / len(view):.0%} of the draws"
+            )
     return view
 
 
@@ -150,8 +199,8 @@ def _build_loader(cfg: TrainConfig, model_config: dict, info: distributed.DistIn
     d = cfg.data
     augment = cfg.augment if d.augment else None
     instances = build_instances(cfg, model_config, d.train_split, augment, info)
-    instances = oversample_lying(instances, d.lying_repeat, info)
     cats = [c.name for c in resolve(d.categories)]
+    instances = oversample(instances, d.lying_repeat, d.category_repeat, cats, info)
     shapes = ShapeCloudDataset(
         cats, split="train", n_per_category=d.shapes_per_category, m=model_config["n_points"]
     )
