@@ -162,15 +162,14 @@ def oversample(
     from cass.datasets.oversample import RepeatedItems
     from cass.geometry.rest_pose import LYING_TILT_DEG
 
-    repeat = lying_repeat
-    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
-        raise InputError(f"config data.lying_repeat={repeat!r}: expected an integer >= 1")
+    if isinstance(lying_repeat, bool) or not isinstance(lying_repeat, int) or lying_repeat < 1:
+        raise InputError(f"config data.lying_repeat={lying_repeat!r}: expected an integer >= 1")
     per_class = parse_category_repeat(category_repeat, categories)
     repeats = np.ones(len(instances), np.int64)
     lying = None
-    if repeat > 1:
+    if lying_repeat > 1:
         lying = instances.tilts() > LYING_TILT_DEG
-        repeats[lying] *= repeat
+        repeats[lying] *= lying_repeat
     for cid, count in per_class.items():
         repeats[instances.class_ids == cid] *= count
     if (repeats == 1).all():
@@ -180,7 +179,7 @@ def oversample(
         if lying is not None:
             share = repeats[lying].sum() / len(view)
             print(
-                f"data.lying_repeat={repeat}: {int(lying.sum())} of {len(lying)} training "
+                f"data.lying_repeat={lying_repeat}: {int(lying.sum())} of {len(lying)} training "
                 f"instances lie on their side and make {share:.0%} of the draws"
             )
         for cid, count in per_class.items():
