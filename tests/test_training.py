@@ -531,8 +531,9 @@ def test_lying_repeat_draws_lying_instances_more_often(data, tmp_path):
 def test_category_repeat_draws_chosen_categories_more_often(data, tmp_path):
     from cass.categories import by_name
     from cass.datasets.instances import InstanceDataset
+    from cass.training.config import parse_category_repeat
     from cass.training.distributed import DistInfo
-    from cass.training.trainer import oversample, parse_category_repeat
+    from cass.training.trainer import oversample
 
     ds = InstanceDataset(data, "train", crop_size=32, n_points=64, n_model_points=64)
     cats = list(NAMES)
@@ -557,5 +558,6 @@ def test_category_repeat_draws_chosen_categories_more_often(data, tmp_path):
     ):
         with pytest.raises(InputError, match=match):
             oversample(ds, 1, bad, [c for c in cats if c != "bowl"], DistInfo())
+    # a bad spec is refused with the config, before any data is read
     with pytest.raises(InputError, match="data.category_repeat"):
-        train(tiny(data, "data.category_repeat=cup:2"), tmp_path / "bad", progress=False)
+        load_config(CONFIGS / "tiny.yaml", ["data.category_repeat=cup:2"])

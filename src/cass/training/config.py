@@ -9,16 +9,19 @@ that name the key. The resolved config is saved in every checkpoint and run fold
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
+from cass.categories import by_name, resolve
 from cass.datasets.augment import AugmentConfig
 from cass.errors import InputError
 
 __all__ = [
     "DataConfig",
+    "parse_category_repeat",
     "OptimConfig",
     "ScheduleConfig",
     "TrainConfig",
@@ -27,6 +30,31 @@ __all__ = [
     "config_to_dict",
     "config_from_dict",
 ]
+
+
+def parse_category_repeat(spec: str, categories: Sequence[str]) -> dict[int, int]:
+    """``data.category_repeat``, e.g. ``"camera:2,mug:2"``, as ``{class id: repeats}``.
+
+    Raises:
+        InputError: on a malformed entry, an unknown category or one the run does not
+            train (``categories``), or a count that is not an integer >= 1.
+    """
+    key = f"config data.category_repeat={spec!r}"
+    out: dict[int, int] = {}
+    for entry in (e.strip() for e in str(spec).split(",")):
+        if not entry:
+            continue
+        name, sep, count = entry.partition(":")
+        if not sep or not count.strip().isdigit() or int(count) < 1:
+            raise InputError(f"{key}: expected 'category:count' entries, count >= 1; got {entry!r}")
+        try:
+            cat = by_name(name)
+        except InputError as exc:
+            raise InputError(f"{key}: {exc}") from None
+        if cat.name not in categories:
+            raise InputError(f"{key}: {cat.name} is not among data.categories {list(categories)}")
+        out[cat.id] = int(count)
+    return out
 
 
 @dataclass
@@ -45,6 +73,10 @@ class DataConfig:
     augment: bool = True  # master switch; the `augment` section picks the transforms
     num_workers: int = 0
     val_instances: int = 200  # instances scored at each validation (0: all)
+
+    def __post_init__(self) -> None:
+        if self.category_repeat:  # a bad spec fails here, before any data is read
+            parse_category_repeat(self.category_repeat, [c.name for c in resolve(self.categories)])
 
 
 @dataclass

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from cass.atomic import atomic_write_text
-from cass.categories import by_id, by_name, resolve
+from cass.categories import by_id, resolve
 from cass.errors import InputError
 from cass.training import distributed
 from cass.training.checkpoint import (
@@ -35,7 +35,7 @@ from cass.training.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from cass.training.config import TrainConfig, config_to_dict
+from cass.training.config import TrainConfig, config_to_dict, parse_category_repeat
 from cass.training.logs import ScalarLog
 
 if TYPE_CHECKING:
@@ -121,31 +121,6 @@ def build_instances(
     return dataset
 
 
-def parse_category_repeat(spec: str, categories: Sequence[str]) -> dict[int, int]:
-    """``data.category_repeat``, e.g. ``"camera:2,mug:2"``, as ``{class id: repeats}``.
-
-    Raises:
-        InputError: on a malformed entry, an unknown category or one the run does not
-            train (``categories``), or a count that is not an integer >= 1.
-    """
-    out: dict[int, int] = {}
-    for entry in (e.strip() for e in str(spec).split(",")):
-        if not entry:
-            continue
-        name, sep, count = entry.partition(":")
-        key = f"config data.category_repeat={spec!r}"
-        if not sep or not count.strip().isdigit() or int(count) < 1:
-            raise InputError(f"{key}: expected 'category:count' entries, count >= 1; got {entry!r}")
-        try:
-            cat = by_name(name)
-        except InputError as exc:
-            raise InputError(f"{key}: {exc}") from None
-        if cat.name not in categories:
-            raise InputError(f"{key}: {cat.name} is not among data.categories {list(categories)}")
-        out[cat.id] = int(count)
-    return out
-
-
 def oversample(
     instances,
     lying_repeat: int,
@@ -156,9 +131,9 @@ def oversample(
     """A view of ``instances`` in which some occur several times per epoch: those lying on
     their side (``y`` axis more than :data:`~cass.geometry.rest_pose.LYING_TILT_DEG` from
     the frame's table normal) ``lying_repeat`` times, those of the categories in
-    ``category_repeat`` (:func:`parse_category_repeat`; ``categories``: the run's) that
-    many times, and a lying instance of such a category the product. No repeats:
-    ``instances`` itself."""
+    ``category_repeat`` (:func:`~cass.training.config.parse_category_repeat`;
+    ``categories``: the run's) that many times, and a lying instance of such a category
+    the product. No repeats: ``instances`` itself."""
     from cass.datasets.oversample import RepeatedItems
     from cass.geometry.rest_pose import LYING_TILT_DEG
 
