@@ -182,7 +182,7 @@ def test_killed_and_resumed_run_ends_with_identical_weights(data, tmp_path):
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
 
 
-def test_pose_branch_copy_starts_stage_two_from_the_stage_one_twins_once(data, tmp_path, monkeypatch):
+def test_pose_branch_copy_starts_stage_two_from_its_stage_one_twins(data, tmp_path, monkeypatch):
     from cass.models import CassNet
 
     starts = []  # F_pho's CNN and the RGB-D encoder's right after each copy
