@@ -143,37 +143,6 @@ def test_ablation_structure():
 
 
 @pytest.mark.parametrize("no_dm", [False, True])
-def test_copy_stage1_twins_starts_f_pho_and_the_separate_pointnet_from_stage_one(no_dm):
-    # F_pho's CNN is wider at its last layer than the RGB-D encoder's (12 against 8)
-    net = tiny(no_dm=no_dm, pose_pho_channels=12)
-    before = {k: v.clone() for k, v in net.state_dict().items()}
-    copied = net.copy_stage1_twins()
-    after, cnn = net.state_dict(), net.rgbd_encoder.cnn.state_dict()
-    for name, value in net.pho_feature.cnn.state_dict().items():
-        key = f"pho_feature.cnn.{name}"
-        if name.startswith("head.") and value.ndim:  # the 8 -> 12 channel layer
-            assert key not in copied
-            torch.testing.assert_close(after[key], before[key], rtol=0, atol=0)
-        else:
-            assert key in copied
-            torch.testing.assert_close(value, cnn[name], rtol=0, atol=0, msg=key)
-    assert any("conv" not in k and k.endswith("running_var") for k in copied)  # BN stats too
-    geo = [k for k in copied if k.startswith("geo_encoder.")]
-    if no_dm:
-        shared = net.vae.encoder.state_dict()
-        assert len(geo) == len(shared)
-        for name, value in net.geo_encoder.state_dict().items():
-            torch.testing.assert_close(value, shared[name], rtol=0, atol=0)
-    else:
-        assert geo == []
-    # nothing outside the two copies moved, and the twins themselves are untouched
-    for key in after:
-        if key not in copied:
-            torch.testing.assert_close(after[key], before[key], rtol=0, atol=0, msg=key)
-    assert not any(k.startswith(("rgbd_encoder.", "vae.", "pose_head.")) for k in copied)
-
-
-@pytest.mark.parametrize("no_dm", [False, True])
 def test_geo_pool_max_pools_f_geo_only(no_dm):
     net = tiny(geo_pool="max", no_dm=no_dm).eval()
     mean_net = tiny(no_dm=no_dm).eval()

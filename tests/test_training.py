@@ -182,52 +182,6 @@ def test_killed_and_resumed_run_ends_with_identical_weights(data, tmp_path):
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
 
 
-def test_pose_branch_copy_starts_stage_two_from_its_stage_one_twins(data, tmp_path, monkeypatch):
-    from cass.models import CassNet
-
-    starts = []  # F_pho's CNN and the RGB-D encoder's right after each copy
-    original = CassNet.copy_stage1_twins
-
-    def recording(net):
-        copied = original(net)
-        starts.append((net.stage, net.pho_feature.cnn.stem[0].weight.clone(), copied))
-        return copied
-
-    monkeypatch.setattr(CassNet, "copy_stage1_twins", recording)
-    overrides = ["schedule.stage3=0", "schedule.pose_branch_init=copy", "model.no_dm=true"]
-    out = tmp_path / "copy"
-    train(tiny(data, *overrides), out, progress=False)
-    assert len(starts) == 1
-    stage_then, stem, copied = starts[0]
-    assert stage_then == 1  # copied before stage 2's optimiser and freezing
-    s1 = state(out / "stage1.pt")
-    torch.testing.assert_close(stem, s1["rgbd_encoder.cnn.stem.0.weight"], rtol=0, atol=0)
-    assert any(k.startswith("geo_encoder.") for k in copied)
-    # stage 2 trained the copy on: it moved away from the stage-1 CNN, which stayed frozen
-    s2 = state(out / "stage2.pt")
-    assert not torch.equal(s2["pho_feature.cnn.stem.0.weight"], stem)
-    torch.testing.assert_close(s2["rgbd_encoder.cnn.stem.0.weight"], stem, rtol=0, atol=0)
-
-    # a run killed inside stage 2 resumes without copying again, and ends the same
-    def kill_at_step_11(step):
-        if step == 11:
-            raise KeyboardInterrupt
-
-    broken = tmp_path / "broken"
-    with pytest.raises(KeyboardInterrupt):
-        train(tiny(data, *overrides), broken, progress=False, step_hook=kill_at_step_11)
-    killed = load_checkpoint(broken / "checkpoint.pt")
-    assert killed["stage"] == 2 and 0 < killed["iteration"] < 6
-    assert len(starts) == 2
-    train(tiny(data, *overrides), broken, resume=True, progress=False)
-    assert len(starts) == 2
-    a, b = state(out / "model.pt"), state(broken / "model.pt")
-    for k in a:
-        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
-    with pytest.raises(InputError, match="schedule.pose_branch_init='twins'.*keep, copy"):
-        tiny(data, "schedule.pose_branch_init=twins")
-
-
 def test_resume_refuses_another_config_and_a_used_folder(data, tmp_path):
     out = tmp_path / "run"
     train(tiny(data, "schedule.stage2=0", "schedule.stage3=0"), out, progress=False)

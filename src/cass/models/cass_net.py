@@ -211,32 +211,6 @@ class CassNet(nn.Module):
             names += ["rgbd_encoder.head.mu.weight", "rgbd_encoder.head.logvar.weight"]
         return names
 
-    def copy_stage1_twins(self) -> list[str]:
-        """Start the stage-2 feature extractors as copies of their stage-1 twins.
-
-        F_pho's CNN (``pho_feature.cnn``) takes every tensor of the RGB-D encoder's colour
-        CNN (``rgbd_encoder.cnn``) with the same name and shape (with ``pose_pho_channels !=
-        pho_channels`` the last 1x1 convolution keeps its initialisation), and with
-        ``no_dm`` the separate PointNet (``geo_encoder``) takes the shared one's
-        (``vae.encoder``), which is where the Siamese design would have it. Parameters and
-        BatchNorm statistics are copied; nothing else changes.
-
-        Returns:
-            State-dict names of the tensors overwritten.
-        """
-        pairs = [("pho_feature.cnn", self.pho_feature.cnn, self.rgbd_encoder.cnn)]
-        if self.geo_encoder is not None:
-            pairs.append(("geo_encoder", self.geo_encoder, self.vae.encoder))
-        copied = []
-        with torch.no_grad():
-            for prefix, dst, src in pairs:
-                theirs = src.state_dict()
-                for name, tensor in dst.state_dict().items():
-                    if name in theirs and theirs[name].shape == tensor.shape:
-                        tensor.copy_(theirs[name])
-                        copied.append(f"{prefix}.{name}")
-        return copied
-
     def train(self, mode: bool = True) -> CassNet:
         """``nn.Module.train``, but modules frozen by :meth:`set_stage` stay in eval mode."""
         super().train(mode)

@@ -31,8 +31,6 @@ __all__ = [
     "config_from_dict",
 ]
 
-POSE_BRANCH_INITS = ("keep", "copy")  # schedule.pose_branch_init
-
 
 def parse_category_repeat(spec: str, categories: Sequence[str]) -> dict[int, int]:
     """``data.category_repeat``, e.g. ``"camera:2,mug:2"``, as ``{class id: repeats}``.
@@ -116,17 +114,6 @@ class ScheduleConfig:
     log_every: int = 50
     val_every: int = 5000
     checkpoint_every: int = 1000
-    # how stage 2 starts its feature extractors: "keep" (as built, or as --init loaded
-    # them) or "copy" (F_pho's CNN and a no_dm PointNet from their stage-1 twins,
-    # CassNet.copy_stage1_twins; not on a resume inside stage 2)
-    pose_branch_init: str = "keep"
-
-    def __post_init__(self) -> None:
-        if self.pose_branch_init not in POSE_BRANCH_INITS:
-            raise InputError(
-                f"schedule.pose_branch_init={self.pose_branch_init!r}: expected one of "
-                f"{', '.join(POSE_BRANCH_INITS)}"
-            )
 
 
 @dataclass

@@ -380,14 +380,6 @@ def train(
         total = iterations[stage]
         if stage < start_stage or total <= 0:
             continue
-        first = start_iter if stage == start_stage else 0
-        if stage == 2 and first == 0 and cfg.schedule.pose_branch_init == "copy":
-            copied = net.copy_stage1_twins()
-            if info.is_main:
-                print(
-                    f"schedule.pose_branch_init=copy: stage 2 starts {len(copied)} tensors as "
-                    f"copies of their stage-1 twins: {describe_modules(copied)}"
-                )
         net.set_stage(stage)
         model = net
         if info.enabled:
@@ -398,6 +390,7 @@ def train(
             )
         optimizer, scheduler = _stage_optimizer(net, cfg, stage)
         scaler = torch.amp.GradScaler("cuda") if use_amp else None
+        first = start_iter if stage == start_stage else 0
         if ckpt is not None and stage == start_stage:
             optimizer.load_state_dict(ckpt["optimizer"])
             scheduler.load_state_dict(ckpt["scheduler"])
