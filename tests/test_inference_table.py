@@ -11,12 +11,14 @@ from cass.geometry.rest_pose import tilt_from_table
 from cass.geometry.rotations import axis_angle_to_matrix, random_rotations, rotation_angle
 from cass.inference.table import (
     END_FIT_CAP_M,
+    FREE_SPACE_CAP_M,
     TablePlane,
     _turn,
     choose_end,
     choose_mug_end,
     end_fit,
     fit_table_plane,
+    free_space,
     ransac_plane,
     rest_on_table,
     touches,
@@ -230,21 +232,83 @@ def _mug_body(n=3000, seed=0):
     return points, normals
 
 
-def test_choose_mug_end_finds_the_closed_end_and_keeps_the_handle_side():
-    # lying, its axis pointing right and away from the camera: the closed bottom is seen
-    y = np.array([0.8, 0.0, 0.6])
+def test_free_space_hand_case():
+    K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    depth = np.full((80, 100), 1.0)
+    depth[40, 60] = 0.0  # a pixel without depth
+    recon = np.array(
+        [
+            [0.0, 0, -0.03],  # pixel (50, 40), 3 cm in front of the depth
+            [0.0, 0, 0.02],  # behind it: 0
+            [0.1, 0, -0.9],  # at z = 0.1: pixel (150, 40), outside the image, left out
+            [0.0, 0.2, -0.5],  # pixel (50, 80), one row below the image, left out
+            [0.0, 0.1, -0.5],  # pixel (50, 60), 50 cm in front: capped
+            [0.05, 0, -0.5],  # pixel (60, 40), no depth there, left out
+            [0.0, 0, -2.0],  # behind the camera, left out
+        ]
+    )
+    t = np.array([0.0, 0, 1.0])
+    assert free_space(recon, np.eye(3), t, depth, K) == pytest.approx(
+        (0.03 + 0.0 + FREE_SPACE_CAP_M) / 3, rel=1e-9
+    )
+    # turning the points changes which pixel each lands on: the naive loop agrees
+    R = axis_angle_to_matrix(np.array([0.0, 0.0, 0.3]))
+    q = recon @ R.T + t
+    want = []
+    for x, y, z in q:
+        u, v = round(100 * x / z + 50) if z > 0 else -1, round(100 * y / z + 40) if z > 0 else -1
+        if z > 0 and 0 <= u < 100 and 0 <= v < 80 and depth[v, u] > 0:
+            want.append(min(max(depth[v, u] - z, 0.0), FREE_SPACE_CAP_M))
+    assert free_space(recon, R, t, depth, K) == pytest.approx(np.mean(want), rel=1e-9)
+    assert free_space(recon[[2, 3]], np.eye(3), t, depth, K) == 0.0  # nothing projects
+
+
+def _zbuffer(points: np.ndarray, K: np.ndarray, H: int, W: int) -> np.ndarray:
+    """``(H, W)`` depth of the nearest of ``points`` (camera frame) per pixel, 0 elsewhere."""
+    u = np.round(K[0, 0] * points[:, 0] / points[:, 2] + K[0, 2]).astype(int)
+    v = np.round(K[1, 1] * points[:, 1] / points[:, 2] + K[1, 2]).astype(int)
+    keep = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    depth = np.full(H * W, np.inf)
+    np.minimum.at(depth, v[keep] * W + u[keep], points[keep, 2])
+    depth[np.isinf(depth)] = 0.0
+    return depth.reshape(H, W)
+
+
+def _lying_mug_scene(axis):
+    """A lying handleless mug whose axis is ``axis`` (camera frame, in the table plane's
+    x-z), its depth image (a table 0.3 m below the camera behind it) and observed points."""
     z = np.array([0.0, -1.0, 0.0])  # up
-    R_true = np.stack([np.cross(y, z), y, z], 1)
+    R_true = np.stack([np.cross(axis, z), axis, z], 1)
     t_true = np.array([0.02, 0.26, 0.8])
-    model, normals = _mug_body()
-    cam = model @ R_true.T + t_true
-    seen = (normals @ R_true.T * -cam).sum(1) > 0
-    visible = cam[seen][::4]
-    observed = visible + np.random.default_rng(1).normal(0, 0.001, visible.shape)
+    K = SMALL.K
+    dense = _mug_body(200_000, seed=3)[0] @ R_true.T + t_true
+    table = np.stack(np.meshgrid(np.linspace(-0.4, 0.4, 400), 0.3, np.linspace(0.5, 1.5, 500)), -1)
+    depth = _zbuffer(np.concatenate([dense, table.reshape(-1, 3)]), K, SMALL.height, SMALL.width)
+    mug_pixels = _zbuffer(dense, K, SMALL.height, SMALL.width)
+    mask = (mug_pixels > 0) & (np.abs(depth - mug_pixels) < 1e-9)
+    v, u = np.nonzero(mask)
+    z_obs = depth[v, u]
+    observed = np.stack(
+        [(u - K[0, 2]) * z_obs / K[0, 0], (v - K[1, 2]) * z_obs / K[1, 1], z_obs], 1
+    )
+    return R_true, t_true, depth, K, observed[::3]
+
+
+@pytest.mark.parametrize("seen", ["bottom", "opening"])
+def test_choose_mug_end_finds_the_end_the_depth_shows_and_keeps_the_handle_side(seen):
+    # lying, its axis pointing right and away from the camera (the closed bottom is seen)
+    # or towards it (the camera looks into the opening)
+    axis = np.array([0.8, 0.0, 0.6]) * (1 if seen == "bottom" else -1)
+    R_true, t_true, depth, K, observed = _lying_mug_scene(axis)
     recon = _mug_body(500, seed=2)[0]
     wrong = R_true @ np.diag([1.0, -1.0, -1.0])  # the open end where the bottom is
     for start, turned in ((R_true, False), (wrong, True)):
-        R, flipped = choose_mug_end(recon, start, t_true, observed)
+        R, flipped = choose_mug_end(recon, start, t_true, observed, depth, K)
         assert flipped is turned
         np.testing.assert_allclose(R, R_true, atol=1e-12)
         np.testing.assert_allclose(R[:, 0], start[:, 0], atol=1e-12)  # the handle's side kept
+    if seen == "opening":  # the case free_space is for: the observed points alone fit
+        # the bottom drawn where the camera looks into the mug a little better
+        assert end_fit(recon, wrong, t_true, observed) < end_fit(recon, R_true, t_true, observed)
+        assert free_space(recon, wrong, t_true, depth, K) > 0.005  # the bottom in the opening
+        assert free_space(recon, R_true, t_true, depth, K) < 0.0005

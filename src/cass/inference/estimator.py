@@ -203,7 +203,8 @@ class Estimator:
                 :attr:`ObjectEstimate.rest`) and a lying bottle or can is laid on whichever
                 end fits the observed points better after ICP
                 (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`),
-                a lying mug likewise but about its own x axis and without ICP
+                a lying mug on whichever end, turned about its own x axis and without ICP,
+                fits them and leaves room in the depth better
                 (:func:`~cass.inference.table.choose_mug_end`), and a mug is turned about
                 its axis to face the handle seen in its depth
                 (:func:`~cass.inference.handle.face_handle`;
@@ -267,7 +268,9 @@ class Estimator:
                     obj.R, obj.t, obj.flipped = choose_end(obj.recon, obj.R, obj.t, observed, plane)
                 if table == "snap" and has_handle(obj.class_id):
                     if obj.rest == "lying":
-                        obj.R, obj.flipped = choose_mug_end(obj.recon, obj.R, obj.t, observed)
+                        obj.R, obj.flipped = choose_mug_end(
+                            obj.recon, obj.R, obj.t, observed, depth, intr.K
+                        )
                     obj.R, obj.t, obj.handle_turned = face_handle(obj.recon, obj.R, obj.t, observed)
             if box == "grow":
                 _grow_box(obj, observed)

@@ -42,8 +42,9 @@ __all__ = [
 # 3: ICP keeps the translation along the direction it hardly constrains, ICP_LOCK_WEAK;
 # 4: table="snap" turns a standing mug to face the handle its depth shows; 5: and a lying
 # mug, after choosing its end; 6: the dense head's pose is its pooled votes,
-# model.vote_radius, which changes a checkpoint's output without changing its file).
-PIPELINE_REVISION = 6
+# model.vote_radius, which changes a checkpoint's output without changing its file;
+# 7: a lying mug's end is also chosen by the room the depth leaves, table.free_space).
+PIPELINE_REVISION = 7
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (

@@ -20,7 +20,8 @@ the camera first, right for a can's look-alike ends, a coin toss for a bottle's 
 :func:`choose_end` tries both (the second is a half turn about the normal through the box
 centre), refines each with ICP against the observed points and keeps the one whose
 reconstruction fits them better. A lying mug's look-alike is the half turn about its own
-``x`` axis (:func:`choose_mug_end`, which keeps the handle on its side). ``table="snap"``
+``x`` axis (:func:`choose_mug_end`, which keeps the handle on its side, and also asks
+whether the depth leaves room for each, :func:`free_space`). ``table="snap"``
 does these, and also turns a mug about its axis to face the handle its depth shows
 (:func:`cass.inference.handle.face_handle`); ``table="level"`` only sets the rest pose
 exact.
@@ -47,6 +48,7 @@ __all__ = [
     "touches",
     "choose_end",
     "choose_mug_end",
+    "free_space",
     "end_fit",
     "TABLE_MODES",
 ]
@@ -58,6 +60,9 @@ CONTACT_M = 0.03  # an object whose lowest observed points are this close to the
 # observed points farther than this from the reconstruction count as this far in end_fit:
 # leaks past the mask edge must not decide (1 / 2 / 3 cm tried on 300 val frames)
 END_FIT_CAP_M = 0.02
+# a posed reconstruction's point in front of the observed depth counts up to this far in
+# free_space (a point projected past the object onto the far table or wall is capped too)
+FREE_SPACE_CAP_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -201,8 +206,46 @@ def end_fit(recon: np.ndarray, R: np.ndarray, t: np.ndarray, observed: np.ndarra
     return float(np.sqrt(np.mean(np.minimum(d, END_FIT_CAP_M) ** 2)))
 
 
+def free_space(
+    recon: np.ndarray, R: np.ndarray, t: np.ndarray, depth: np.ndarray, K: np.ndarray
+) -> float:
+    """How much of a posed reconstruction stands where the camera sees through, metres
+    (lower is better): the mean over the points of ``recon @ R.T + t`` that project onto a
+    pixel with depth of how far each is in front of that depth, capped at
+    :data:`FREE_SPACE_CAP_M` (0 for a point at or behind it). :func:`end_fit` asks whether
+    the reconstruction explains each observed point; this asks the converse, whether the
+    depth leaves room for the reconstruction, which tells a lying mug whose open end
+    faces the camera from one whose bottom does.
+
+    Args:
+        recon: ``(M, 3)`` object frame. R: ``(3, 3)``. t: ``(3,)``.
+        depth: ``(H, W)`` metres, 0 where missing. K: ``(3, 3)`` intrinsics.
+
+    Returns:
+        The mean, or 0 when no point projects onto a pixel with depth.
+    """
+    q = np.asarray(recon, np.float64) @ np.asarray(R, np.float64).T + np.asarray(t, np.float64)
+    H, W = depth.shape
+    ahead = q[:, 2] > 0
+    z = np.where(ahead, q[:, 2], 1.0)
+    u = np.round(K[0, 0] * q[:, 0] / z + K[0, 2]).astype(np.int64)
+    v = np.round(K[1, 1] * q[:, 1] / z + K[1, 2]).astype(np.int64)
+    inside = ahead & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    seen = np.asarray(depth, np.float64)[v[inside], u[inside]]
+    front = q[inside, 2][seen > 0]
+    seen = seen[seen > 0]
+    if len(seen) == 0:
+        return 0.0
+    return float(np.mean(np.clip(seen - front, 0.0, FREE_SPACE_CAP_M)))
+
+
 def choose_mug_end(
-    recon: np.ndarray, R: np.ndarray, t: np.ndarray, observed: np.ndarray
+    recon: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    observed: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
 ) -> tuple[np.ndarray, bool]:
     """The end-over-end choice for a mug lying on its side.
 
@@ -210,20 +253,26 @@ def choose_mug_end(
     (the turn ``model.flip_canonical`` trains with, :func:`cass.losses.view_canonical_flip`),
     which swaps its open and closed ends and keeps the handle on its side (the half turn
     about the table normal that :func:`choose_end` tries for bottles and cans would move
-    the handle across). The pose whose reconstruction fits ``observed`` better
-    (:func:`end_fit`) is kept; the box centre stays, as the box is symmetric about it.
-    Without ICP, which pulls mugs off more often than onto their pose (README).
+    the handle across). The pose with the lower :func:`end_fit` plus :func:`free_space`
+    is kept: the first alone cannot see that a bottom is drawn where the depth looks into
+    the mug's opening. The box centre stays, as the box is symmetric about it. Without
+    ICP, which pulls mugs off more often than onto their pose (README).
 
     Args:
         recon: ``(M, 3)`` the reconstruction, object frame. R: ``(3, 3)``, lying on the
             table. t: ``(3,)`` box centre. observed: ``(P, 3)`` camera frame, P >= 1.
+        depth: ``(H, W)`` the frame's depth, metres. K: ``(3, 3)`` its intrinsics.
 
     Returns:
         ``(R', flipped)``.
     """
     R = np.asarray(R, np.float64)
     turned = R @ np.diag([1.0, -1.0, -1.0])
-    flipped = end_fit(recon, turned, t, observed) < end_fit(recon, R, t, observed)
+
+    def cost(pose: np.ndarray) -> float:
+        return end_fit(recon, pose, t, observed) + free_space(recon, pose, t, depth, K)
+
+    flipped = cost(turned) < cost(R)
     return (turned if flipped else R), bool(flipped)
 
 
