@@ -1,25 +1,19 @@
 """benchmarks/border_errors.py: which objects the image border cuts, and its table."""
 
-import importlib.util
 import pickle
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from benchmark_scripts import load_benchmark
 
 from cass.errors import InputError
 from cass.evaluation import save_result, synthetic_results
 from cass.evaluation.io import validate_record
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "border_errors.py"
-
 
 def load_script():
-    spec = importlib.util.spec_from_file_location("border_errors", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("border_errors")
 
 
 def test_a_box_is_cut_when_it_touches_any_edge():

@@ -1,23 +1,12 @@
 """benchmarks/end_oracle.py: lying objects set on the end nearer their ground truth."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
+from benchmark_scripts import load_benchmark
 
 from cass.categories import by_name
 from cass.evaluation import pose_errors
 from cass.evaluation.io import FrameResult
 from cass.geometry.rotations import axis_angle_to_matrix
-
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "end_oracle.py"
-
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("end_oracle", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def srt(R, t, scale=1.0):
@@ -27,7 +16,7 @@ def srt(R, t, scale=1.0):
 
 
 def test_oracle_turns_only_the_lying_objects_on_the_wrong_end():
-    oracle_ends = load_script().oracle_ends
+    oracle_ends = load_benchmark("end_oracle").oracle_ends
     upright = np.eye(3)  # the bowl stands: the table normal is camera y
     lying = axis_angle_to_matrix(np.array([0.0, 0.0, np.pi / 2]))  # object y -> camera -x
     half_turn = axis_angle_to_matrix(np.array([0.0, np.pi, 0.0]))  # about the normal

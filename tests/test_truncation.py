@@ -5,6 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from benchmark_scripts import load_benchmark
 
 from cass.datasets.augment import AugmentConfig, truncate_image
 from cass.datasets.crops import border_proximity, tight_box
@@ -166,13 +167,7 @@ def test_truncation_settings_are_checked_and_reach_the_training_config():
 
 
 def test_the_truncation_rate_benchmark_counts_every_drawn_cut_once(ds):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "truncation_rate.py"
-    spec = importlib.util.spec_from_file_location("truncation_rate", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_benchmark("truncation_rate")
     counts = script.made_and_drawn(ds, samples=10**6, seed=1)  # every instance once
     assert sum(d for _, d in counts.values()) == len(ds)
     assert all(0 <= m <= d for m, d in counts.values())
