@@ -22,6 +22,7 @@ from cass.training.checkpoint import (
     normalized_model_config,
     save_checkpoint,
 )
+from cass.training.config import DataConfig
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMALL = Intrinsics(577.5 / 4, 577.5 / 4, 79.5, 59.5, 160, 120)
@@ -520,9 +521,12 @@ def test_lying_repeat_draws_lying_instances_more_often(data, tmp_path):
     view = oversample(ds, 3, "", cats, DistInfo())
     assert len(view) == len(ds) + 2 * lying.sum()
     assert (np.bincount(view.source, minlength=len(ds)) == np.where(lying, 3, 1)).all()
-    for bad in (0, 2.5, True):
+    for bad in ("0", "-1", "2.5", "true"):  # refused when the config is read
         with pytest.raises(InputError, match="data.lying_repeat"):
-            oversample(ds, bad, "", cats, DistInfo())
+            tiny(data, f"data.lying_repeat={bad}")
+    for bad in (0, 2.5, True):  # and when it is built in code
+        with pytest.raises(InputError, match=r"data.lying_repeat=.*expected an integer >= 1"):
+            DataConfig(lying_repeat=bad)
     out = tmp_path / "run"
     train(tiny(data, "data.lying_repeat=3", "schedule.stage3=0"), out, progress=False)
     assert load_checkpoint(out / "checkpoint.pt")["loader"]["n_instances"] == len(view)

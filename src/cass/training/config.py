@@ -74,8 +74,11 @@ class DataConfig:
     num_workers: int = 0
     val_instances: int = 200  # instances scored at each validation (0: all)
 
-    def __post_init__(self) -> None:
-        if self.category_repeat:  # a bad spec fails here, before any data is read
+    def __post_init__(self) -> None:  # bad repeats fail here, before any data is read
+        r = self.lying_repeat
+        if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+            raise InputError(f"config data.lying_repeat={r!r}: expected an integer >= 1")
+        if self.category_repeat:
             parse_category_repeat(self.category_repeat, [c.name for c in resolve(self.categories)])
 
 

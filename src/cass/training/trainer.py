@@ -133,12 +133,11 @@ def oversample(
     the frame's table normal) ``lying_repeat`` times, those of the categories in
     ``category_repeat`` (:func:`~cass.training.config.parse_category_repeat`;
     ``categories``: the run's) that many times, and a lying instance of such a category
-    the product. No repeats: ``instances`` itself."""
+    the product. No repeats: ``instances`` itself. Both counts come checked from
+    :class:`~cass.training.config.DataConfig`."""
     from cass.datasets.oversample import RepeatedItems
     from cass.geometry.rest_pose import LYING_TILT_DEG
 
-    if isinstance(lying_repeat, bool) or not isinstance(lying_repeat, int) or lying_repeat < 1:
-        raise InputError(f"config data.lying_repeat={lying_repeat!r}: expected an integer >= 1")
     per_class = parse_category_repeat(category_repeat, categories)
     repeats = np.ones(len(instances), np.int64)
     lying = None
