@@ -1,5 +1,5 @@
 """Inference latency on CPU (and CUDA when present): segmentation, the network per object
-and per frame, ICP, the table snap, the box growing, and frames/s end to end.
+and per frame, ICP, the shape fit, the table snap, the box growing, and frames/s end to end.
 
     python benchmarks/bench_infer.py [--checkpoint MODEL] [--segmenter CKPT] [--frames 20]
         [--objects 5] [--threads 2] [--device cpu]
@@ -7,14 +7,16 @@ and per frame, ICP, the table snap, the box growing, and frames/s end to end.
 Frames are generated on the fly (test split, unseen instances) with exactly ``--objects``
 annotated objects each where the scene allows it. Per frame: the builtin segmenter on the
 full 640x480 frame, then the estimator on the ground-truth masks of the frame's objects
-(so every frame has the same object count), then ICP, then the table snap (``level``: plane
+(so every frame has the same object count), then ICP, then the shape fit (each call of
+:func:`~cass.inference.shape_fit.fit_shape` that the default pipeline makes timed on its
+own; it fits cameras and laptops), then the table snap (``level``: plane
 fit and rest-pose turns; ``snap`` adds the end-over-end check of lying bottles, cans and
 mugs and the handle turn of mugs, each call of :func:`~cass.inference.table.choose_end`,
 :func:`~cass.inference.table.choose_mug_end` and :func:`~cass.inference.handle.face_handle`
 timed on its own), then the box
 growing. Medians over ``--frames`` frames after 2 warm-up frames. "per object (batch 1)"
-runs each object alone; "segment + estimate" is the default pipeline without ICP (table
-snap and box growing on).
+runs each object alone; "segment + estimate" is the default pipeline without ICP (shape
+fit, table snap and box growing on).
 """
 
 from __future__ import annotations
@@ -82,6 +84,8 @@ def main() -> None:
     estimator_module.choose_end = _timed(estimator_module.choose_end, ends_ms)
     mug_ends_ms = []  # each end choice of a lying mug
     estimator_module.choose_mug_end = _timed(estimator_module.choose_mug_end, mug_ends_ms)
+    fits_ms = []  # each shape fit (of a camera or laptop) it makes
+    estimator_module.fit_shape = _timed(estimator_module.fit_shape, fits_ms)
     handles_ms = []  # each handle turn of a mug it makes
     estimator_module.face_handle = _timed(estimator_module.face_handle, handles_ms)
     for i, rec in enumerate(records):
@@ -97,7 +101,7 @@ def main() -> None:
         t_default = _ms(est.predict, *img, detections=dets, pipeline=Pipeline(refine="none"))
         singles = [_ms(est.predict, *img, detections=[d], pipeline=alone) for d in dets]
         if i < 2:
-            for times in (ends_ms, mug_ends_ms, handles_ms):
+            for times in (ends_ms, mug_ends_ms, handles_ms, fits_ms):
                 times.clear()  # warm-up
             continue
         rows["segment"].append(t_seg)
@@ -121,6 +125,11 @@ def main() -> None:
     print(f"| estimator, per object (batched) | {med['estimate'] / n:.1f} ms |")
     print(f"| estimator, per object (batch 1) | {med['single']:.1f} ms |")
     print(f"| ICP refinement, per object | {med['icp'] / n:.1f} ms |")
+    if fits_ms:
+        print(
+            f"| shape fit, per camera or laptop ({len(fits_ms)} fitted) | "
+            f"{statistics.median(fits_ms):.1f} ms |"
+        )
     print(f"| table snap (`level`: rest poses only), per frame | {med['table']:.1f} ms |")
     if ends_ms:
         print(

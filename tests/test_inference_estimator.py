@@ -169,11 +169,13 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
     twice = est.predict(record.color, record.depth, record.intrinsics, detections=dets[:1])
     np.testing.assert_array_equal(twice[0].R, again[0].R)  # deterministic
     # alone or batched with the frame's other objects: the same network output up to float
-    # rounding (the table plane, fitted around all the masks, may differ a little)
+    # rounding (the table plane, fitted around all the masks, may differ a little, and the
+    # shape fit's descent would carry the rounding further)
     args = (record.color, record.depth, record.intrinsics)
-    alone = est.predict(*args, detections=dets[:1], pipeline=Pipeline(table="none"))
+    network = Pipeline(table="none", shape="network")
+    alone = est.predict(*args, detections=dets[:1], pipeline=network)
     batched = est.predict(
-        *args, detections=[d for i, d in enumerate(dets) if i != 1], pipeline=Pipeline(table="none")
+        *args, detections=[d for i, d in enumerate(dets) if i != 1], pipeline=network
     )
     np.testing.assert_allclose(alone[0].R, batched[0].R, atol=1e-5)
     refined = est.predict(
@@ -181,9 +183,10 @@ def test_estimator_predicts_every_object_and_skips_an_empty_mask(data, model):
         record.depth,
         record.intrinsics,
         detections=dets[:1],
-        pipeline=Pipeline(refine="icp-scale"),
+        pipeline=Pipeline(refine="icp-scale", shape="network"),
     )
-    r, base = refined[0], again[0]
+    base = est.predict(*args, detections=dets[:1], pipeline=Pipeline(shape="network"))[0]
+    r = refined[0]
     if r.refined:  # ICP's scale is carried into the size and the reconstruction
         assert 0.7 <= r.scale <= 1.4
         np.testing.assert_allclose(r.size, base.size * r.scale, rtol=1e-6)
@@ -237,7 +240,9 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
     assert calls == [(c, False) for c in classes]
     # "auto", the default: ICP on laptops for a model that has them, none without ...
     assert est.auto_refine == "icp:laptop" and est.resolve().refine == "icp:laptop"
-    assert est.resolve(Pipeline(refine="icp", box="recon")) == Pipeline("icp", box="recon")
+    assert est.resolve(Pipeline(refine="icp", box="recon", shape="network")) == Pipeline(
+        "icp", box="recon", shape="network"
+    )
     with pytest.raises(InputError, match="unknown category 'plate'"):
         est.resolve(Pipeline(refine="icp:plate"))  # the model's categories are checked
     calls.clear()
@@ -253,6 +258,36 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
     assert calls == [(first, False)] * classes.count(first)
     with pytest.raises(InputError, match="unknown category 'plate'"):
         Estimator(est.net, est.categories, est.spec, "cpu", auto_refine="icp:plate")
+
+
+def test_the_shape_fit_runs_on_the_categories_asked_and_moves_only_their_estimates(data, model):
+    est = Estimator.from_checkpoint(model, device="cpu")
+    record = NocsDataset(data, "test")[0]
+    dets = GtSegmenter()(record)
+    classes = [d.class_id for d in dets]
+    first = classes[0]
+    assert any(c != first for c in classes), "the test frame needs two categories"
+    args = (record.color, record.depth, record.intrinsics)
+    plain = est.predict(*args, detections=dets, pipeline=Pipeline(shape="network"))
+    name = est.categories[first - 1]
+    fitted = est.predict(*args, detections=dets, pipeline=Pipeline(shape=f"fit:{name}"))
+    for a, b in zip(plain, fitted, strict=True):
+        if a.class_id != first:  # untouched
+            assert not b.shape_fitted
+            np.testing.assert_array_equal(a.recon, b.recon)
+            np.testing.assert_array_equal(a.R, b.R)
+            continue
+        assert b.shape_fitted and not a.shape_fitted  # a tiny model still finds some gain
+        assert not np.array_equal(a.recon, b.recon)
+        # the fitted cloud is centred on its own box (before the box grows) and the box holds it
+        lo, hi = b.recon.min(0), b.recon.max(0)
+        assert np.all(lo >= -b.size / 2 - 1e-5) and np.all(hi <= b.size / 2 + 1e-5)
+        assert np.allclose(b.R.T @ b.R, np.eye(3), atol=1e-6)
+    assert est.resolve().shape == "fit:camera,laptop"  # "auto", the default
+    no_fit = [c for c in est.categories if c not in ("camera", "laptop")]
+    assert Estimator(est.net, no_fit, est.spec, "cpu").resolve().shape == "network"
+    with pytest.raises(InputError, match="unknown category 'plate'"):
+        est.resolve(Pipeline(shape="fit:plate"))
 
 
 def test_a_model_of_some_categories_keeps_their_nocs_ids(data, tmp_path, capsys):
@@ -587,7 +622,7 @@ def test_border_inputs_reach_the_network_only_for_objects_near_the_image_edge(da
             },
         )
     plain, border = (Estimator.from_checkpoint(paths[k], device="cpu") for k in ("plain", "border"))
-    raw = Pipeline(refine="none", table="none", box="recon")
+    raw = Pipeline.network()
     near_seen = far_seen = 0
     for record in NocsDataset(data, "test"):
         dets = GtSegmenter()(record)

@@ -9,8 +9,11 @@ from cass.inference.pipeline import (
     BOX_MODES,
     REFINE_MODES,
     SCORE_MODES,
+    SHAPE_MODES,
     TABLE_MODES,
     Pipeline,
+    auto_shape,
+    parse_shape,
 )
 
 
@@ -20,9 +23,10 @@ def test_defaults_are_the_validated_pipeline_and_presets_switch_the_steps_off():
         "score": "joint",
         "table": "snap",
         "box": "grow",
+        "shape": "auto",
     }
-    assert Pipeline.paper() == Pipeline("none", "detection", "none", "recon")
-    assert Pipeline.network() == Pipeline("none", "joint", "none", "recon")
+    assert Pipeline.paper() == Pipeline("none", "detection", "none", "recon", "network")
+    assert Pipeline.network() == Pipeline("none", "joint", "none", "recon", "network")
     level = Pipeline().replace(table="level")
     assert level.table == "level" and level.box == "grow" and Pipeline().table == "snap"
 
@@ -36,6 +40,19 @@ def test_every_mode_of_each_option_is_accepted():
         assert Pipeline(table=table).table == table
     for box in BOX_MODES:
         assert Pipeline(box=box).box == box
+    for shape in ("auto", *SHAPE_MODES, "fit:laptop", "fit:camera,mug"):
+        assert Pipeline(shape=shape).shape == shape
+
+
+def test_auto_shape_fits_the_cameras_and_laptops_a_model_has():
+    six = ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    assert auto_shape(six) == "fit:camera,laptop"
+    assert auto_shape(["laptop", "mug"]) == "fit:laptop"
+    assert auto_shape(["bottle", "mug"]) == "network"
+    assert parse_shape("fit:laptop, camera", six) == ("fit", frozenset({5, 3}))
+    assert parse_shape("fit", six) == ("fit", None) and parse_shape("network") == ("network", None)
+    with pytest.raises(InputError, match="shape 'fit:plate': unknown category 'plate'"):
+        parse_shape("fit:plate", six)
 
 
 @pytest.mark.parametrize(
@@ -47,6 +64,9 @@ def test_every_mode_of_each_option_is_accepted():
         ("refine", "magic", "refine 'magic'"),
         ("refine", "auto:laptop", "refine 'auto:laptop'"),
         ("refine", "icp:", "give 'icp:cat1,cat2'"),
+        ("shape", "morph", "shape 'morph'"),
+        ("shape", "network:laptop", "give 'fit:cat1,cat2'"),
+        ("shape", "auto:laptop", "shape 'auto:laptop'"),
     ],
 )
 def test_a_bad_mode_is_refused_by_name_when_the_pipeline_is_made(field, value, message):
@@ -56,9 +76,11 @@ def test_a_bad_mode_is_refused_by_name_when_the_pipeline_is_made(field, value, m
         Pipeline().replace(**{field: value})
 
 
-def test_from_args_reads_the_four_command_line_options():
-    args = argparse.Namespace(refine="icp:laptop", score="detection", table="level", box="recon")
-    assert Pipeline.from_args(args) == Pipeline("icp:laptop", "detection", "level", "recon")
+def test_from_args_reads_the_five_command_line_options():
+    args = argparse.Namespace(
+        refine="icp:laptop", score="detection", table="level", box="recon", shape="fit"
+    )
+    assert Pipeline.from_args(args) == Pipeline("icp:laptop", "detection", "level", "recon", "fit")
 
 
 def test_a_pipeline_is_a_value():

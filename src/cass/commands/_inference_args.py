@@ -8,6 +8,7 @@ from cass.inference.pipeline import (
     REFINE_HELP,
     SCORE_HELP,
     SCORE_MODES,
+    SHAPE_HELP,
     TABLE_HELP,
     TABLE_MODES,
     Pipeline,
@@ -34,10 +35,11 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
 
 
 def add_pipeline_arguments(p) -> None:
-    """``--refine``, ``--score``, ``--table`` and ``--box``: what the estimator does after the
-    network."""
+    """``--refine``, ``--shape``, ``--score``, ``--table`` and ``--box``: what the estimator
+    does after the network."""
     d = Pipeline()
     p.add_argument("--refine", default=d.refine, metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
+    p.add_argument("--shape", default=d.shape, metavar="MODE[:CATEGORIES]", help=SHAPE_HELP)
     p.add_argument("--score", default=d.score, choices=SCORE_MODES, help=SCORE_HELP)
     p.add_argument("--table", default=d.table, choices=TABLE_MODES, help=TABLE_HELP)
     p.add_argument("--box", default=d.box, choices=BOX_MODES, help=BOX_HELP)

@@ -33,9 +33,17 @@ from cass.inference.inputs import (
     object_input,
     resolve_intrinsics,
 )
-from cass.inference.pipeline import BOX_NEAR_M, BOX_PERCENTILE, Pipeline, parse_refine
+from cass.inference.pipeline import (
+    BOX_NEAR_M,
+    BOX_PERCENTILE,
+    Pipeline,
+    auto_shape,
+    parse_refine,
+    parse_shape,
+)
 from cass.inference.pipeline import auto_refine as default_auto_refine  # (a parameter's name)
 from cass.inference.records import Detection, ObjectEstimate, mask_bbox
+from cass.inference.shape_fit import fit_shape
 from cass.inference.table import (
     choose_end,
     choose_mug_end,
@@ -114,7 +122,10 @@ class Estimator:
         pipeline = Pipeline() if pipeline is None else pipeline
         if pipeline.refine == "auto":
             pipeline = pipeline.replace(refine=self.auto_refine)
+        if pipeline.shape == "auto":
+            pipeline = pipeline.replace(shape=auto_shape(self.categories))
         parse_refine(pipeline.refine, self.categories)
+        parse_shape(pipeline.shape, self.categories)
         return pipeline
 
     @classmethod
@@ -227,6 +238,7 @@ class Estimator:
         intr = resolve_intrinsics(intrinsics, W, H)
         steps = self.resolve(pipeline)
         mode, refined_ids = parse_refine(steps.refine, self.categories)
+        shape, fitted_ids = parse_shape(steps.shape, self.categories)
         score, table, box = steps.score, steps.table, steps.box
         check_depth_units(depth, depth_name)
         if detections is None:
@@ -258,10 +270,13 @@ class Estimator:
                 n_points=int(item["n_valid"]),
             )
             refined = mode != "none" and (refined_ids is None or det.class_id in refined_ids)
-            if refined or plane is not None or box == "grow":
+            fitted = shape == "fit" and (fitted_ids is None or det.class_id in fitted_ids)
+            if refined or fitted or plane is not None or box == "grow":
                 observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
             if refined:
                 obj = _refined(obj, observed, scale=mode == "icp-scale")
+            if fitted:
+                self._fit_shape(obj, out["code"][j], out["recon"][j], observed)
             if plane is not None and touches(plane, observed):
                 obj.R, obj.rest = rest_on_table(obj.R, plane)
                 if table == "snap" and obj.rest == "lying" and is_symmetric(obj.class_id):
@@ -276,6 +291,18 @@ class Estimator:
                 _grow_box(obj, observed)
             objects.append(obj)
         return objects
+
+    def _fit_shape(self, obj: ObjectEstimate, code, network_recon, observed) -> None:
+        """Fit ``obj``'s code and pose to ``observed`` (:func:`fit_shape`); its box
+        becomes the fitted cloud's."""
+        offset = obj.scale * network_recon[0] - obj.recon[0]  # the shift that centred it
+        fit = fit_shape(self.net.decoder, code, (obj.scale, offset), obj.R, obj.t, observed)
+        if not fit.after < fit.before:
+            return
+        obj.R = fit.R
+        obj.t, obj.size, recon = center_on_box(fit.R, fit.t, fit.recon)
+        obj.recon = recon.astype(np.float32)
+        obj.shape_fitted = True
 
     def _inputs(self, rgb, depth, K, detections, seed):
         depth_mm = depth_to_mm(depth)  # the unit the model was trained on
@@ -323,7 +350,9 @@ class Estimator:
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
         batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
         out = self.net.predict(batch)
-        return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "confidence")}
+        return {
+            k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "code", "confidence")
+        }
 
 
 def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:

@@ -1,8 +1,8 @@
-"""What the estimator does after the network, as one value: refine, score, table, box.
+"""What the estimator does after the network, as one value: refine, shape, score, table, box.
 
-A :class:`Pipeline` is the four post-network options of
+A :class:`Pipeline` is the five post-network options of
 :meth:`~cass.inference.estimator.Estimator.predict`, checked when it is made. The
-commands build one from ``--refine``, ``--score``, ``--table`` and ``--box``
+commands build one from ``--refine``, ``--shape``, ``--score``, ``--table`` and ``--box``
 (:meth:`Pipeline.from_args`); :func:`~cass.inference.run_split.infer_split` records it in
 its settings, so results of one pipeline are never mixed with another's.
 
@@ -35,6 +35,11 @@ __all__ = [
     "BOX_NEAR_M",
     "BOX_PERCENTILE",
     "parse_refine",
+    "SHAPE_MODES",
+    "SHAPE_HELP",
+    "parse_shape",
+    "auto_shape",
+    "SHAPE_FIT_CATEGORIES",
 ]
 
 # Raised whenever the same options start to give other results, so that `cass infer` does
@@ -43,8 +48,9 @@ __all__ = [
 # 4: table="snap" turns a standing mug to face the handle its depth shows; 5: and a lying
 # mug, after choosing its end; 6: the dense head's pose is its pooled votes,
 # model.vote_radius, which changes a checkpoint's output without changing its file;
-# 7: a lying mug's end is also chosen by the room the depth leaves, table.free_space).
-PIPELINE_REVISION = 7
+# 7: a lying mug's end is also chosen by the room the depth leaves, table.free_space;
+# 8: shape="auto" fits cameras' and laptops' codes and poses to their depth, shape_fit).
+PIPELINE_REVISION = 8
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (
@@ -52,6 +58,19 @@ REFINE_HELP = (
     "'icp-scale' (also scale), for every object or, as 'icp:laptop,bottle', for those "
     "categories only; 'none'; default 'auto': icp:laptop for a model that has laptops, "
     "else none"
+)
+
+SHAPE_MODES = ("network", "fit")
+# the categories where the fit helped on 100 val frames (README, "Measured"); for bottles
+# and mugs it cost accuracy
+SHAPE_FIT_CATEGORIES = ("camera", "laptop")
+SHAPE_HELP = (
+    "'fit': move each reconstruction's code in the shape space, and its pose, until the "
+    "posed cloud passes through the object's depth points (cass.inference.shape_fit), for "
+    "every object or, as 'fit:laptop', for those categories only; 'network': the RGB-D "
+    "encoder's reconstruction as it is; default 'auto': fit:"
+    + ",".join(SHAPE_FIT_CATEGORIES)
+    + " (those of them the model has), else network"
 )
 
 SCORE_MODES = ("joint", "detection")
@@ -83,6 +102,30 @@ BOX_HELP = (
 )
 
 
+def _parse_spec(
+    option: str, spec: str, modes: Sequence[str], categories: Sequence[str] | None
+) -> tuple[str, frozenset[int] | None]:
+    mode, sep, names = str(spec).partition(":")
+    if mode not in modes:
+        raise InputError(f"{option} {spec!r}: expected one of {list(modes)}[:categories]")
+    if not sep:
+        return mode, None
+    wanted = [n.strip() for n in names.split(",") if n.strip()]
+    if mode == modes[0] or not wanted:
+        raise InputError(
+            f"{option} {spec!r}: give '{modes[1]}:cat1,cat2' (a mode and categories)"
+        )
+    if categories is None:
+        return mode, None
+    unknown = [n for n in wanted if n not in categories]
+    if unknown:
+        raise InputError(
+            f"{option} {spec!r}: unknown category {unknown[0]!r}; the model's are "
+            f"{', '.join(categories)}"
+        )
+    return mode, frozenset(by_name(n).id for n in wanted)
+
+
 def parse_refine(
     spec: str, categories: Sequence[str] | None = None
 ) -> tuple[str, frozenset[int] | None]:
@@ -101,23 +144,15 @@ def parse_refine(
     Raises:
         InputError: on an unknown mode or category, or an empty list.
     """
-    mode, sep, names = str(spec).partition(":")
-    if mode not in REFINE_MODES:
-        raise InputError(f"refine {spec!r}: expected one of {list(REFINE_MODES)}[:categories]")
-    if not sep:
-        return mode, None
-    wanted = [n.strip() for n in names.split(",") if n.strip()]
-    if mode == "none" or not wanted:
-        raise InputError(f"refine {spec!r}: give 'icp:cat1,cat2' (a mode and categories)")
-    if categories is None:
-        return mode, None
-    unknown = [n for n in wanted if n not in categories]
-    if unknown:
-        raise InputError(
-            f"refine {spec!r}: unknown category {unknown[0]!r}; the model's are "
-            f"{', '.join(categories)}"
-        )
-    return mode, frozenset(by_name(n).id for n in wanted)
+    return _parse_spec("refine", spec, REFINE_MODES, categories)
+
+
+def parse_shape(
+    spec: str, categories: Sequence[str] | None = None
+) -> tuple[str, frozenset[int] | None]:
+    """Split a shape spec ``network``, ``fit`` or ``fit:cat1,cat2`` into the mode and class
+    ids, as :func:`parse_refine` does."""
+    return _parse_spec("shape", spec, SHAPE_MODES, categories)
 
 
 def auto_refine(categories: Sequence[str]) -> str:
@@ -126,6 +161,13 @@ def auto_refine(categories: Sequence[str]) -> str:
     the one class where ICP helped on val, for the bundled model and the ones before it;
     on test it also helped the ``cpu_dense`` recipe's model (README)."""
     return "icp:laptop" if "laptop" in categories else "none"
+
+
+def auto_shape(categories: Sequence[str]) -> str:
+    """What ``shape="auto"`` means for a model of ``categories``: the fit for those of
+    :data:`SHAPE_FIT_CATEGORIES` it has (``"fit:camera,laptop"``), else ``"network"``."""
+    fitted = [c for c in SHAPE_FIT_CATEGORIES if c in categories]
+    return "fit:" + ",".join(fitted) if fitted else "network"
 
 
 @dataclass(frozen=True)
@@ -141,6 +183,9 @@ class Pipeline:
             ``"detection"``: the detection score alone (:data:`SCORE_HELP`).
         table: ``"snap"``, ``"level"`` or ``"none"`` (:data:`TABLE_HELP`).
         box: ``"grow"`` or ``"recon"`` (:data:`BOX_HELP`).
+        shape: ``"auto"`` (:func:`auto_shape`), ``"network"`` or ``"fit"``, optionally for
+            some categories only (:data:`SHAPE_HELP`, :func:`parse_shape`). It runs after
+            ``refine``, before ``table``.
 
     Raises:
         InputError: on a mode that does not exist, naming the option.
@@ -150,6 +195,7 @@ class Pipeline:
     score: str = "joint"
     table: str = "snap"
     box: str = "grow"
+    shape: str = "auto"  # last, so that the four options before keep their positions
 
     def __post_init__(self) -> None:
         for name, value, allowed in (
@@ -161,27 +207,33 @@ class Pipeline:
                 raise InputError(f"{name}={value!r}: expected one of {list(allowed)}")
         if self.refine != "auto":
             parse_refine(self.refine)  # the categories are checked against a model later
+        if self.shape != "auto":
+            parse_shape(self.shape)
 
     @classmethod
     def paper(cls) -> Pipeline:
         """The network as the CASS paper scores it: ranked by the detection score, no
-        refinement, no table step and the reconstruction's own box."""
-        return cls(refine="none", score="detection", table="none", box="recon")
+        refinement, no shape fit, no table step and the reconstruction's own box."""
+        return cls(refine="none", shape="network", score="detection", table="none", box="recon")
 
     @classmethod
     def network(cls) -> Pipeline:
         """The network alone, ranked by its pose confidence (the joint score)."""
-        return cls(refine="none", table="none", box="recon")
+        return cls(refine="none", shape="network", table="none", box="recon")
 
     @classmethod
     def from_args(cls, args) -> Pipeline:
-        """From the ``--refine``, ``--score``, ``--table`` and ``--box`` of a command."""
-        return cls(refine=args.refine, score=args.score, table=args.table, box=args.box)
+        """From the ``--refine``, ``--shape``, ``--score``, ``--table`` and ``--box`` of a
+        command."""
+        return cls(
+            refine=args.refine, shape=args.shape, score=args.score, table=args.table, box=args.box
+        )
 
     def replace(self, **changes: str) -> Pipeline:
         """A copy with some options changed, e.g. ``Pipeline().replace(table="level")``."""
         return dataclasses.replace(self, **changes)
 
     def settings(self) -> dict[str, str]:
-        """``{"refine": ..., "score": ..., "table": ..., "box": ...}`` (JSON-ready)."""
+        """``{"refine": ..., "score": ..., "table": ..., "box": ..., "shape": ...}``
+        (JSON-ready)."""
         return dataclasses.asdict(self)

@@ -70,6 +70,9 @@ class ObjectEstimate:
         mask: ``(H, W)`` bool, the mask the estimate came from.
         n_points: observed depth points inside the mask.
         refined: whether ICP refinement changed the pose.
+        shape_fitted: whether the reconstruction was fit to the observed points in the
+            shape space (``Estimator.predict``'s ``shape="fit"``;
+            :mod:`cass.inference.shape_fit`).
         scale: the scale ICP applied to ``size`` and ``recon`` (1 without refinement).
         detection_score: the segmenter's score.
         pose_confidence: the pose head's confidence in (0, 1] (1 for a model without one).
@@ -92,6 +95,7 @@ class ObjectEstimate:
     mask: np.ndarray
     n_points: int
     refined: bool = False
+    shape_fitted: bool = False
     scale: float = 1.0
     detection_score: float = 1.0
     pose_confidence: float = 1.0
@@ -146,6 +150,7 @@ class ObjectEstimate:
             "bbox_yxyx": self.bbox.tolist(),
             "n_points": int(self.n_points),
             "refined": bool(self.refined),
+            "shape_fitted": bool(self.shape_fitted),
             "scale": round(float(self.scale), 6),
             "grown": bool(self.grown),
             "flipped": bool(self.flipped),

@@ -77,7 +77,8 @@ class FoldingDecoder(nn.Module):
         template_axes: the ellipsoid's semi-axes.
 
     Shapes:
-        ``forward(code)``: ``(B, N)`` -> ``(B, M, 3)``, a canonical cloud in metres.
+        ``forward(code)``: ``(B, N)`` -> ``(B, M, 3)``, a canonical cloud in metres;
+        ``forward(code, template)`` with a ``(m, 3)`` template: ``(B, m, 3)``.
     """
 
     template: Tensor
@@ -96,19 +97,23 @@ class FoldingDecoder(nn.Module):
         self.fold1 = _Fold(latent_dim, hidden)
         self.fold2 = _Fold(latent_dim, hidden)
 
-    def forward(self, code: Tensor) -> Tensor:
+    def forward(self, code: Tensor, template: Tensor | None = None) -> Tensor:
         """Decode codes.
 
         Args:
             code: ``(B, N)`` CASS codes.
+            template: ``(m, 3)`` points to fold instead of :attr:`template` (default). Each
+                point is folded on its own, so rows of the template give the same rows of
+                the cloud.
 
         Returns:
-            ``(B, M, 3)`` canonical clouds, metres.
+            ``(B, M, 3)`` canonical clouds, metres (``(B, m, 3)`` with ``template``).
         """
         if code.ndim != 2 or code.shape[1] != self.latent_dim:
             raise InputError(
                 f"FoldingDecoder: expected a code of shape (B, {self.latent_dim}), got "
                 f"{tuple(code.shape)}"
             )
-        first = self.fold1(code, self.template.unsqueeze(0))
+        template = self.template if template is None else template
+        first = self.fold1(code, template.unsqueeze(0))
         return self.fold2(code, first)
