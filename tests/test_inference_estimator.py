@@ -447,6 +447,7 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert main(args) == 0
     report = json.loads((out / "detections.json").read_text())
     assert len(report["objects"]) == len(record.class_ids)
+    assert all(isinstance(o["shape_fitted"], bool) for o in report["objects"])
     assert report["score"] == "joint"
     for name in ("overlay.png", "scene.ply", "masks.png", "results_predict.pkl"):
         assert (out / name).is_file(), name
@@ -503,6 +504,10 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert "holds 3 results, but they were made with refine 'icp:laptop', this run has 'icp'" in err
     assert main([*again, "--score", "detection"]) == 2
     assert "score 'joint', this run has 'detection'" in capsys.readouterr().err
+    assert main([*again, "--shape", "network"]) == 2  # "auto" is recorded as what it ran
+    assert "shape 'fit:camera,laptop', this run has 'network'" in capsys.readouterr().err
+    assert main([*again, "--shape", "fit:plate"]) == 2
+    assert "shape 'fit:plate': unknown category 'plate'" in capsys.readouterr().err
     from cass.inference.pipeline import PIPELINE_REVISION
 
     settings = json.loads((res / "settings.json").read_text())

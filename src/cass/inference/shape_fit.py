@@ -41,7 +41,7 @@ FIT_LR_CODE = 0.05  # Adam's step on the code (the VAE's codes are about unit sc
 FIT_LR_ROTATION = 0.005  # radians per step: at most ~11 degrees in FIT_STEPS
 FIT_LR_TRANSLATION = 0.002  # metres per step: at most 8 cm in FIT_STEPS
 FIT_SIGMA_M = 0.03  # the Geman-McClure scale, metres
-FIT_PRIOR = 1e-3  # weight of mean((code - code0)^2) against the (unitless) fit term
+FIT_PRIOR = 0.1  # weight of mean((code - code0)^2) against the (unitless) fit term
 FIT_TEMPLATE_POINTS = 256  # template points decoded per fit step
 
 
