@@ -16,7 +16,7 @@ mugs and the handle turn of mugs, each call of :func:`~cass.inference.table.choo
 timed on its own), then the box
 growing. Medians over ``--frames`` frames after 2 warm-up frames. "per object (batch 1)"
 runs each object alone; "segment + estimate" is the default pipeline without ICP (shape
-fit, table snap and box growing on).
+fit, table snap and box growing on), and once more without the shape fit.
 """
 
 from __future__ import annotations
@@ -79,7 +79,10 @@ def main() -> None:
         records = [r for r in ds if len(r.class_ids) >= args.objects][: args.frames + 2]
     if len(records) < 3:
         raise SystemExit(f"too few generated frames with {args.objects} objects")
-    rows = {k: [] for k in ("segment", "estimate", "icp", "table", "box", "single", "total")}
+    rows = {
+        k: []
+        for k in ("segment", "estimate", "icp", "table", "box", "single", "total", "total_no_fit")
+    }
     ends_ms = []  # each end-over-end check the default pipeline (t_default) makes
     estimator_module.choose_end = _timed(estimator_module.choose_end, ends_ms)
     mug_ends_ms = []  # each end choice of a lying mug
@@ -99,6 +102,8 @@ def main() -> None:
         t_table = _ms(est.predict, *img, detections=dets, pipeline=alone.replace(table="level"))
         t_box = _ms(est.predict, *img, detections=dets, pipeline=alone.replace(box="grow"))
         t_default = _ms(est.predict, *img, detections=dets, pipeline=Pipeline(refine="none"))
+        no_fit = Pipeline(refine="none", shape="network")
+        t_no_fit = _ms(est.predict, *img, detections=dets, pipeline=no_fit)
         singles = [_ms(est.predict, *img, detections=[d], pipeline=alone) for d in dets]
         if i < 2:
             for times in (ends_ms, mug_ends_ms, handles_ms, fits_ms):
@@ -111,6 +116,7 @@ def main() -> None:
         rows["box"].append(t_box - t_est)
         rows["single"].append(statistics.median(singles))
         rows["total"].append(t_seg + t_default)
+        rows["total_no_fit"].append(t_seg + t_no_fit)
     med = {k: statistics.median(v) for k, v in rows.items()}
     n = args.objects
     print(
@@ -147,10 +153,11 @@ def main() -> None:
             f"{statistics.median(handles_ms):.1f} ms |"
         )
     print(f"| box growing, per object | {med['box'] / n:.1f} ms |")
-    print(
-        f"| segment + estimate, per frame | {med['total']:.1f} ms ({1e3 / med['total']:.1f} "
-        "frames/s) |"
-    )
+    for key, name in (("total", ""), ("total_no_fit", ", without the shape fit")):
+        print(
+            f"| segment + estimate{name}, per frame | {med[key]:.1f} ms "
+            f"({1e3 / med[key]:.1f} frames/s) |"
+        )
 
 
 if __name__ == "__main__":

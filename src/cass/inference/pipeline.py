@@ -105,6 +105,8 @@ BOX_HELP = (
 def _parse_spec(
     option: str, spec: str, modes: Sequence[str], categories: Sequence[str] | None
 ) -> tuple[str, frozenset[int] | None]:
+    """``MODE`` or ``MODE:cat1,cat2`` -> ``(mode, class ids or None)``; ``modes[0]`` is the
+    mode that does nothing, so it takes no categories (``modes[1]`` is the example)."""
     mode, sep, names = str(spec).partition(":")
     if mode not in modes:
         raise InputError(f"{option} {spec!r}: expected one of {list(modes)}[:categories]")
