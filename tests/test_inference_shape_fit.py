@@ -43,8 +43,9 @@ def test_the_fit_recovers_a_stretched_shape_the_encoder_got_wrong():
     code_true = np.array([0.3, -0.2, 0.1])
     observed = _scene(code_true, R, t, offset)
     dec = AxisScaleDecoder(2000)
-    fit = fit_shape(dec, np.zeros(3), (1.0, offset), R, t, observed, steps=60, pose=False,
-                    template_points=2000)
+    fit = fit_shape(
+        dec, np.zeros(3), (1.0, offset), R, t, observed, steps=60, pose=False, template_points=2000
+    )
     assert fit.after < 0.3 * fit.before
     # the visible half fixes all three extents: each within 5 % of the truth
     true_extent = 0.2 * np.exp(code_true)
@@ -53,8 +54,9 @@ def test_the_fit_recovers_a_stretched_shape_the_encoder_got_wrong():
     np.testing.assert_array_equal(fit.R, R)  # pose=False keeps the pose exactly
     np.testing.assert_array_equal(fit.t, t)
     # the default decodes a subset while fitting: the same code within its coarser reach
-    coarse = fit_shape(AxisScaleDecoder(400), np.zeros(3), (1.0, offset), R, t, observed,
-                       steps=60, pose=False)
+    coarse = fit_shape(
+        AxisScaleDecoder(400), np.zeros(3), (1.0, offset), R, t, observed, steps=60, pose=False
+    )
     assert coarse.recon.shape == (400, 3)  # the whole template, not the fit's subset
     assert np.allclose(coarse.code, code_true, atol=0.05)
 
@@ -66,8 +68,16 @@ def test_the_fit_also_corrects_a_small_pose_error():
     observed = _scene(code_true, R_true, t_true, np.zeros(3))
     R0 = axis_angle_to_matrix(np.array([0.06, 0.0, 0.0])) @ R_true  # 3.4 degrees off
     t0 = t_true + np.array([0.01, -0.008, 0.0])
-    fit = fit_shape(AxisScaleDecoder(2000), code_true, (1.0, np.zeros(3)), R0, t0, observed,
-                    steps=80, template_points=2000)
+    fit = fit_shape(
+        AxisScaleDecoder(2000),
+        code_true,
+        (1.0, np.zeros(3)),
+        R0,
+        t0,
+        observed,
+        steps=80,
+        template_points=2000,
+    )
 
     def angle(A, B):
         return np.degrees(np.arccos(np.clip((np.trace(A.T @ B) - 1) / 2, -1, 1)))
@@ -100,8 +110,9 @@ def test_the_decoder_is_left_as_it_was():
     before = {k: v.clone() for k, v in dec.state_dict().items()}
     flags = [p.requires_grad for p in dec.parameters()]
     observed = np.random.default_rng(1).normal(0, 0.05, (50, 3)) + [0, 0, 0.5]
-    fit = fit_shape(dec, np.zeros(8), (1.0, np.zeros(3)), np.eye(3), np.array([0, 0, 0.5]),
-                    observed, steps=3)
+    fit = fit_shape(
+        dec, np.zeros(8), (1.0, np.zeros(3)), np.eye(3), np.array([0, 0, 0.5]), observed, steps=3
+    )
     assert fit.code.shape == (8,) and fit.recon.shape == (64, 3) and fit.after <= fit.before
     for k, v in dec.state_dict().items():
         assert torch.equal(v, before[k]), k

@@ -350,9 +350,7 @@ class Estimator:
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
         batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
         out = self.net.predict(batch)
-        return {
-            k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "code", "confidence")
-        }
+        return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "code", "confidence")}
 
 
 def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:

@@ -114,9 +114,7 @@ def _parse_spec(
         return mode, None
     wanted = [n.strip() for n in names.split(",") if n.strip()]
     if mode == modes[0] or not wanted:
-        raise InputError(
-            f"{option} {spec!r}: give '{modes[1]}:cat1,cat2' (a mode and categories)"
-        )
+        raise InputError(f"{option} {spec!r}: give '{modes[1]}:cat1,cat2' (a mode and categories)")
     if categories is None:
         return mode, None
     unknown = [n for n in wanted if n not in categories]

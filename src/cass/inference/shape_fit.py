@@ -159,7 +159,12 @@ def fit_shape(
                 if best is None:
                     before = value
                 if best is None or value < best[0]:
-                    best = (value, z.detach().clone(), omega.detach().clone(), delta.detach().clone())
+                    best = (
+                        value,
+                        z.detach().clone(),
+                        omega.detach().clone(),
+                        delta.detach().clone(),
+                    )
                 if step < steps:
                     loss.backward()
                     opt.step()
