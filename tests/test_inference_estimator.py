@@ -212,6 +212,16 @@ def test_parse_refine_reads_a_mode_and_optional_categories():
             parse_refine(bad, cats)
 
 
+def _frame_of_two_categories(data, model):
+    """The model's estimator, the GT detections of the first test frame (its first object's
+    category and at least one other) and the ``predict`` arguments of that frame."""
+    est = Estimator.from_checkpoint(model, device="cpu")
+    record = NocsDataset(data, "test")[0]
+    dets = GtSegmenter()(record)
+    assert len({d.class_id for d in dets}) > 1, "the test frame needs two categories"
+    return est, dets, (record.color, record.depth, record.intrinsics)
+
+
 def test_refine_for_some_categories_touches_only_their_objects(data, model, monkeypatch):
     import cass.inference.estimator as estimator_module
 
@@ -223,13 +233,9 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
         return obj
 
     monkeypatch.setattr(estimator_module, "_refined", fake_refined)
-    est = Estimator.from_checkpoint(model, device="cpu")
-    record = NocsDataset(data, "test")[0]
-    dets = GtSegmenter()(record)
+    est, dets, args = _frame_of_two_categories(data, model)
     classes = [d.class_id for d in dets]
     first = classes[0]
-    assert any(c != first for c in classes), "the test frame needs two categories"
-    args = (record.color, record.depth, record.intrinsics)
     objects = est.predict(
         *args, detections=dets, pipeline=Pipeline(refine=f"icp-scale:{est.categories[first - 1]}")
     )
@@ -261,13 +267,9 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
 
 
 def test_the_shape_fit_runs_on_the_categories_asked_and_moves_only_their_estimates(data, model):
-    est = Estimator.from_checkpoint(model, device="cpu")
-    record = NocsDataset(data, "test")[0]
-    dets = GtSegmenter()(record)
+    est, dets, args = _frame_of_two_categories(data, model)
     classes = [d.class_id for d in dets]
     first = classes[0]
-    assert any(c != first for c in classes), "the test frame needs two categories"
-    args = (record.color, record.depth, record.intrinsics)
     plain = est.predict(*args, detections=dets, pipeline=Pipeline(shape="network"))
     name = est.categories[first - 1]
     fitted = est.predict(*args, detections=dets, pipeline=Pipeline(shape=f"fit:{name}"))
