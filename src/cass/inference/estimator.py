@@ -5,7 +5,8 @@ object's crop and observed points exactly as in training; run the network on all
 of the frame in one batch; centre each reconstruction on its box (the box is the
 reconstruction's axis-aligned extent, paper 3.3, and the pose is moved to the box centre
 so that NOCS-style ``[R|t]`` with ``+-size/2`` describes the box); then, each optional:
-refine with ICP against the observed points, stand objects exactly on the table plane (and
+refine with ICP against the observed points, fit each reconstruction's code and pose to
+them (:mod:`cass.inference.shape_fit`), stand objects exactly on the table plane (and
 lay a lying bottle, can or mug on the end its depth shows, and turn a mug to face the handle
 its depth shows), and grow each box to hold the object's observed points.
 """
@@ -206,7 +207,11 @@ class Estimator:
                 :class:`cass.segmentation.BuiltinSegmenter`.
             pipeline: the steps after the network (default :class:`Pipeline()`, the
                 validated ones): ``refine``: ICP against the observed points, for all
-                objects or some categories (``"auto"``: :attr:`auto_refine`); ``score``:
+                objects or some categories (``"auto"``: :attr:`auto_refine`); ``shape``:
+                ``"fit"``, after ICP each reconstruction's code and pose are fitted to
+                the observed points (:func:`~cass.inference.shape_fit.fit_shape`), for all
+                objects or some categories (``"auto"``:
+                :func:`~cass.inference.pipeline.auto_shape`), or ``"network"``; ``score``:
                 ``"joint"``, each object's :attr:`ObjectEstimate.score` is its detection
                 score times the pose head's confidence, or ``"detection"``; ``table``:
                 ``"snap"``, objects resting on the table plane found around them are set

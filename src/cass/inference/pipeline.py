@@ -61,8 +61,9 @@ REFINE_HELP = (
 )
 
 SHAPE_MODES = ("network", "fit")
-# the categories where the fit helped on 100 val frames (README, "Measured"); for bottles
-# and mugs it cost accuracy
+# the categories where the fit helped on 100 val frames (README, "Measured"); fitting every
+# object lost APs there (bottles: the end check then picked other ends for a few lying ones)
+# and took 2.6x the time per frame
 SHAPE_FIT_CATEGORIES = ("camera", "laptop")
 SHAPE_HELP = (
     "'fit': move each reconstruction's code in the shape space, and its pose, until the "

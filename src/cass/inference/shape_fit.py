@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
+
+from cass.geometry.rotations import axis_angle_to_matrix
 
 __all__ = [
     "ShapeFit",
@@ -181,7 +182,7 @@ def fit_shape(
     # the fitted pose in float64 (exactly the given one without ``pose``)
     R, t = np.asarray(R, dtype=np.float64), np.asarray(t, dtype=np.float64)
     if pose:
-        Q = Rotation.from_rotvec(array(omega_best)).as_matrix()
+        Q = axis_angle_to_matrix(array(omega_best))
         c = array(centre)
         R, t = Q @ R, Q @ (t - c) + c + array(delta_best)
     return ShapeFit(array(z_best[0]), array(recon), R, t, before, after)
