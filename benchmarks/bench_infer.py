@@ -10,9 +10,10 @@ full 640x480 frame, then the estimator on the ground-truth masks of the frame's 
 (so every frame has the same object count), then ICP, then the shape fit (each call of
 :func:`~cass.inference.shape_fit.fit_shape` that the default pipeline makes timed on its
 own; it fits cameras and laptops), then the table snap (``level``: plane
-fit and rest-pose turns; ``snap`` adds the end-over-end check of lying bottles, cans and
-mugs and the handle turn of mugs, each call of :func:`~cass.inference.table.choose_end`,
-:func:`~cass.inference.table.choose_mug_end` and :func:`~cass.inference.handle.face_handle`
+fit and rest-pose turns; ``snap`` adds the end network's answer for each lying bottle, can
+and mug, the ICP that lays a bottle or can on its end and the handle turn of mugs, each
+call of :meth:`~cass.ends.EndClassifier.turn_logit`,
+:func:`~cass.inference.table.lay_on_end` and :func:`~cass.inference.handle.face_handle`
 timed on its own), then the box
 growing. Medians over ``--frames`` frames after 2 warm-up frames. "per object (batch 1)"
 runs each object alone; "segment + estimate" is the default pipeline without ICP (shape
@@ -83,10 +84,10 @@ def main() -> None:
         k: []
         for k in ("segment", "estimate", "icp", "table", "box", "single", "total", "total_no_fit")
     }
-    ends_ms = []  # each end-over-end check the default pipeline (t_default) makes
-    estimator_module.choose_end = _timed(estimator_module.choose_end, ends_ms)
-    mug_ends_ms = []  # each end choice of a lying mug
-    estimator_module.choose_mug_end = _timed(estimator_module.choose_mug_end, mug_ends_ms)
+    ends_ms = []  # each end network answer the default pipeline (t_default) asks for
+    est.end_network.turn_logit = _timed(est.end_network.turn_logit, ends_ms)
+    lay_ms = []  # each ICP laying a bottle or can on its end
+    estimator_module.lay_on_end = _timed(estimator_module.lay_on_end, lay_ms)
     fits_ms = []  # each shape fit (of a camera or laptop) it makes
     estimator_module.fit_shape = _timed(estimator_module.fit_shape, fits_ms)
     handles_ms = []  # each handle turn of a mug it makes
@@ -106,7 +107,7 @@ def main() -> None:
         t_no_fit = _ms(est.predict, *img, detections=dets, pipeline=no_fit)
         singles = [_ms(est.predict, *img, detections=[d], pipeline=alone) for d in dets]
         if i < 2:
-            for times in (ends_ms, mug_ends_ms, handles_ms, fits_ms):
+            for times in (ends_ms, lay_ms, handles_ms, fits_ms):
                 times.clear()  # warm-up
             continue
         rows["segment"].append(t_seg)
@@ -139,13 +140,13 @@ def main() -> None:
     print(f"| table snap (`level`: rest poses only), per frame | {med['table']:.1f} ms |")
     if ends_ms:
         print(
-            f"| end-over-end check, per lying bottle or can ({len(ends_ms)} checked) | "
+            f"| end network, per lying bottle, can or mug ({len(ends_ms)} asked) | "
             f"{statistics.median(ends_ms):.1f} ms |"
         )
-    if mug_ends_ms:
+    if lay_ms:
         print(
-            f"| end choice, per lying mug ({len(mug_ends_ms)} checked) | "
-            f"{statistics.median(mug_ends_ms):.1f} ms |"
+            f"| ICP on the chosen end, per lying bottle or can ({len(lay_ms)} laid) | "
+            f"{statistics.median(lay_ms):.1f} ms |"
         )
     if handles_ms:
         print(

@@ -247,7 +247,10 @@ def test_refine_for_some_categories_touches_only_their_objects(data, model, monk
     # "auto", the default: ICP on laptops for a model that has them, none without ...
     assert est.auto_refine == "icp:laptop" and est.resolve().refine == "icp:laptop"
     assert est.resolve(Pipeline(refine="icp", box="recon", shape="network")) == Pipeline(
-        "icp", box="recon", shape="network"
+        "icp",
+        box="recon",
+        shape="network",
+        ends="network",  # the bundled end network's
     )
     with pytest.raises(InputError, match="unknown category 'plate'"):
         est.resolve(Pipeline(refine="icp:plate"))  # the model's categories are checked
@@ -566,10 +569,13 @@ def test_icp_points_are_the_masks_back_projected_depth():
     mask = np.zeros((48, 64), bool)
     mask[10:20, 30:50] = True
     K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])
-    full, _ = backproject(depth, K, mask)
-    np.testing.assert_allclose(_observed_points(depth, K, mask, 10**6, 0), full, atol=1e-12)
-    some = _observed_points(depth, K, mask, 50, 0)
+    full, full_pixels = backproject(depth, K, mask)
+    points, pixels = _observed_points(depth, K, mask, 10**6, 0)
+    np.testing.assert_allclose(points, full, atol=1e-12)
+    np.testing.assert_array_equal(pixels, full_pixels)  # frame pixels, not the box's
+    some, some_pixels = _observed_points(depth, K, mask, 50, 0)
     assert len(some) == 50 and len({tuple(p) for p in some}) == 50
+    assert mask[some_pixels[:, 0], some_pixels[:, 1]].all()
 
 
 def test_joint_score_is_the_detection_score_times_the_pose_confidence(data, tmp_path):
@@ -682,7 +688,8 @@ def test_table_level_sets_objects_on_the_plane_and_none_leaves_them(data, model)
         est.predict(*args, detections=dets, pipeline=Pipeline(table="floor"))
 
 
-def test_table_snap_changes_lying_bottles_cans_and_mugs_and_turns_mugs_only(data, model):
+@pytest.mark.parametrize("ends", ["depth", "network"])
+def test_table_snap_changes_lying_bottles_cans_and_mugs_and_turns_mugs_only(data, model, ends):
     from cass.categories import by_id
     from cass.inference.handle import HANDLE_MAX_TURN_DEG
     from cass.inference.table import fit_table_plane
@@ -693,7 +700,7 @@ def test_table_snap_changes_lying_bottles_cans_and_mugs_and_turns_mugs_only(data
         dets = GtSegmenter()(record)
         args = (record.color, record.depth, record.intrinsics)
         level = est.predict(*args, detections=dets, pipeline=Pipeline(table="level", box="recon"))
-        snap = est.predict(*args, detections=dets, pipeline=Pipeline(box="recon"))  # snap: default
+        snap = est.predict(*args, detections=dets, pipeline=Pipeline(box="recon", ends=ends))
         plane = fit_table_plane(record.depth, record.intrinsics.K, [d.mask for d in dets], 0)
         for lv, sn in zip(level, snap, strict=True):
             assert sn.rest == lv.rest and sn.to_json()["flipped"] == sn.flipped
@@ -719,14 +726,16 @@ def test_table_snap_changes_lying_bottles_cans_and_mugs_and_turns_mugs_only(data
     assert checked > 0  # (the untrained model lays some bottles and cans down)
 
 
-def test_a_lying_mug_given_its_other_end_is_turned_back_by_the_snap(tmp_path, model, monkeypatch):
-    """The snap path on a rendered lying mug: the network's answer is replaced by each mug's
-    true pose and shape, the lying one turned to its other end (the half turn about its own
-    x axis, the error the network makes most); the default pipeline turns it back."""
+@pytest.fixture(scope="module")
+def lying_mug(tmp_path_factory):
+    """A rendered frame of a standing mug and a lying one, its ground-truth detections, and
+    a stand-in for the network that answers each mug's true pose and shape, the lying one
+    turned to its other end (the half turn about its own x axis, the error the network
+    makes most)."""
     from cass.datasets.model_points import ModelPointSource
     from cass.geometry.rest_pose import tilt_from_table
 
-    root = tmp_path / "mugs"
+    root = tmp_path_factory.mktemp("mugs")
     cfg = GenerateConfig(
         out=str(root), split="test", frames=1, seed=6, intrinsics=SMALL, categories="mug"
     )
@@ -752,14 +761,69 @@ def test_a_lying_mug_given_its_other_end_is_turned_back_by_the_snap(tmp_path, mo
             "confidence": np.ones(len(rows), np.float32),
         }
 
+    return record, dets, [(T[r], tilt[r]) for r in rows], network
+
+
+@pytest.mark.parametrize("ends", ["depth", "network"])
+def test_a_lying_mug_given_its_other_end_is_turned_back_by_the_snap(
+    lying_mug, model, monkeypatch, ends
+):
+    """The pipeline turns the lying mug back, whether the bundled end network or the depth
+    tells the ends apart."""
+    record, dets, truth, network = lying_mug
     est = Estimator.from_checkpoint(model, device="cpu")
     monkeypatch.setattr(est, "_run", network)
     args = (record.color, record.depth, record.intrinsics)
-    for obj, r in zip(est.predict(*args, detections=dets), rows, strict=True):
-        angle = np.degrees(np.arccos(np.clip((np.trace(obj.R.T @ T[r, :3, :3]) - 1) / 2, -1, 1)))
-        assert obj.rest == ("lying" if tilt[r] > 45 else "standing")
-        assert obj.flipped == (tilt[r] > 45)
+    objects = est.predict(*args, detections=dets, pipeline=Pipeline(ends=ends))
+    for obj, (T, tilt) in zip(objects, truth, strict=True):
+        angle = np.degrees(np.arccos(np.clip((np.trace(obj.R.T @ T[:3, :3]) - 1) / 2, -1, 1)))
+        assert obj.rest == ("lying" if tilt > 45 else "standing")
+        assert obj.flipped == (tilt > 45)
         assert angle < 5, (obj.rest, angle)
+
+
+def test_the_end_network_is_asked_about_lying_objects_only_and_obeyed(
+    lying_mug, model, monkeypatch
+):
+    from cass.ends import LOOK_ALIKE
+
+    record, dets, truth, network = lying_mug
+
+    class Stub:
+        """Says "turn it" (or not) to everything, and notes what it was asked."""
+
+        source = "<stub>"
+
+        def __init__(self, answer):
+            self.answer, self.asked = answer, []
+
+        def turn_logit(self, category, points, colors, R, t, size, seed=0):
+            self.asked.append((category, len(points), colors.dtype, R.copy()))
+            return self.answer
+
+    args = (record.color, record.depth, record.intrinsics)
+    level = Estimator.from_checkpoint(model, device="cpu", end_network=False)
+    monkeypatch.setattr(level, "_run", network)
+    levelled = level.predict(*args, detections=dets, pipeline=Pipeline(table="level"))
+    for answer in (1.0, -1.0):
+        stub = Stub(answer)
+        est = Estimator.from_checkpoint(model, device="cpu", end_network=False)
+        est.end_network = stub
+        monkeypatch.setattr(est, "_run", network)
+        objects = est.predict(*args, detections=dets)  # ends="auto": the estimator's network
+        lying = [j for j, (_, tilt) in enumerate(truth) if tilt > 45]
+        assert len(stub.asked) == len(lying) == 1  # the standing mug is not asked about
+        category, n, dtype, R_asked = stub.asked[0]
+        assert category == "mug" and n > 0 and dtype == np.uint8
+        j = lying[0]
+        np.testing.assert_allclose(R_asked, levelled[j].R, atol=1e-9)  # the pose on the table
+        assert objects[j].flipped == (answer > 0)
+        expected = levelled[j].R @ LOOK_ALIKE if answer > 0 else levelled[j].R
+        # then only the handle turn about the mug's own axis
+        np.testing.assert_allclose(objects[j].R[:, 1], expected[:, 1], atol=1e-9)
+    with pytest.raises(InputError, match="no end network"):
+        level.predict(*args, detections=dets, pipeline=Pipeline(ends="network"))
+    assert level.resolve().ends == "depth"
 
 
 def test_grown_boxes_hold_the_observed_points_and_keep_the_reconstruction_in_place(data, model):
@@ -780,7 +844,7 @@ def test_grown_boxes_hold_the_observed_points_and_keep_the_reconstruction_in_pla
         assert np.all(g.size >= r.size) and g.grown == bool(np.any(g.size > r.size + 1e-6))
         np.testing.assert_allclose(g.recon_camera, r.recon_camera, atol=1e-6)
         # the grown box holds the percentiles of the observed points near the reconstruction
-        observed = _observed_points(record.depth, record.intrinsics.K, g.mask, ICP_POINTS, j)
+        observed, _ = _observed_points(record.depth, record.intrinsics.K, g.mask, ICP_POINTS, j)
         near = cKDTree(r.recon_camera).query(observed)[0] <= BOX_NEAR_M
         if near.any():  # (the tiny model's reconstruction may miss every point)
             local = (observed[near] - g.t) @ g.R

@@ -7,6 +7,7 @@ import pytest
 from cass.errors import InputError
 from cass.inference.pipeline import (
     BOX_MODES,
+    ENDS_MODES,
     REFINE_MODES,
     SCORE_MODES,
     SHAPE_MODES,
@@ -24,6 +25,7 @@ def test_defaults_are_the_validated_pipeline_and_presets_switch_the_steps_off():
         "table": "snap",
         "box": "grow",
         "shape": "auto",
+        "ends": "auto",
     }
     assert Pipeline.paper() == Pipeline("none", "detection", "none", "recon", "network")
     assert Pipeline.network() == Pipeline("none", "joint", "none", "recon", "network")
@@ -42,6 +44,8 @@ def test_every_mode_of_each_option_is_accepted():
         assert Pipeline(box=box).box == box
     for shape in ("auto", *SHAPE_MODES, "fit:laptop", "fit:camera,mug"):
         assert Pipeline(shape=shape).shape == shape
+    for ends in ("auto", *ENDS_MODES):
+        assert Pipeline(ends=ends).ends == ends
 
 
 def test_auto_shape_fits_the_cameras_and_laptops_a_model_has():
@@ -67,6 +71,7 @@ def test_auto_shape_fits_the_cameras_and_laptops_a_model_has():
         ("shape", "morph", "shape 'morph'"),
         ("shape", "network:laptop", "give 'fit:cat1,cat2'"),
         ("shape", "auto:laptop", "shape 'auto:laptop'"),
+        ("ends", "coin", "ends='coin'"),
     ],
 )
 def test_a_bad_mode_is_refused_by_name_when_the_pipeline_is_made(field, value, message):
@@ -76,11 +81,18 @@ def test_a_bad_mode_is_refused_by_name_when_the_pipeline_is_made(field, value, m
         Pipeline().replace(**{field: value})
 
 
-def test_from_args_reads_the_five_command_line_options():
+def test_from_args_reads_the_six_command_line_options():
     args = argparse.Namespace(
-        refine="icp:laptop", score="detection", table="level", box="recon", shape="fit"
+        refine="icp:laptop",
+        score="detection",
+        table="level",
+        box="recon",
+        shape="fit",
+        ends="depth",
     )
-    assert Pipeline.from_args(args) == Pipeline("icp:laptop", "detection", "level", "recon", "fit")
+    assert Pipeline.from_args(args) == Pipeline(
+        "icp:laptop", "detection", "level", "recon", "fit", "depth"
+    )
 
 
 def test_a_pipeline_is_a_value():

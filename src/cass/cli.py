@@ -24,6 +24,7 @@ COMMANDS = (
     "evaluate",
     "train",
     "train_segmenter",
+    "train_ends",
 )
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 from cass.inference.pipeline import (
     BOX_HELP,
     BOX_MODES,
+    ENDS_HELP,
+    ENDS_MODES,
     REFINE_HELP,
     SCORE_HELP,
     SCORE_MODES,
@@ -22,6 +24,11 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
         help="model.pt of `cass train` (default: the bundled cpu-preset model)",
     )
     p.add_argument("--segmenter", default=segmenter_default, metavar="SPEC", help=segmenter_help)
+    p.add_argument(
+        "--end-network",
+        metavar="ENDS",
+        help="ends.pt of `cass train-ends` for --ends network (default: the bundled one)",
+    )
     add_pipeline_arguments(p)
     p.add_argument("--device", default="auto", help="auto (CUDA if available), cpu, cuda, ...")
     p.add_argument(
@@ -35,14 +42,15 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
 
 
 def add_pipeline_arguments(p) -> None:
-    """``--refine``, ``--shape``, ``--score``, ``--table`` and ``--box``: what the estimator
-    does after the network."""
+    """``--refine``, ``--shape``, ``--score``, ``--table``, ``--box`` and ``--ends``: what the
+    estimator does after the network."""
     d = Pipeline()
     p.add_argument("--refine", default=d.refine, metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
     p.add_argument("--shape", default=d.shape, metavar="MODE[:CATEGORIES]", help=SHAPE_HELP)
     p.add_argument("--score", default=d.score, choices=SCORE_MODES, help=SCORE_HELP)
     p.add_argument("--table", default=d.table, choices=TABLE_MODES, help=TABLE_HELP)
     p.add_argument("--box", default=d.box, choices=BOX_MODES, help=BOX_HELP)
+    p.add_argument("--ends", default=d.ends, choices=("auto", *ENDS_MODES), help=ENDS_HELP)
 
 
 def apply_threads(threads: int) -> None:

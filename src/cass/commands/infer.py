@@ -49,7 +49,9 @@ def run(args) -> int:
 
     if args.limit is not None and args.limit < 1:
         raise InputError(f"--limit {args.limit}: expected a positive number of frames")
-    estimator = Estimator.from_checkpoint(args.checkpoint, device=args.device)
+    estimator = Estimator.from_checkpoint(
+        args.checkpoint, device=args.device, end_network=args.end_network or True
+    )
     segmenter = make_segmenter(args.segmenter, str(estimator.device))
     summary = infer_split(
         estimator,

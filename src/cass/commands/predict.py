@@ -79,7 +79,9 @@ def run(args) -> int:
     depth = read_depth(args.depth, args.depth_scale)
     rgb, depth = check_frame(rgb, depth, (f"--rgb {args.rgb}", f"--depth {args.depth}"))
     intr = resolve_intrinsics(args.intrinsics, depth.shape[1], depth.shape[0])
-    estimator = Estimator.from_checkpoint(args.checkpoint, device=args.device)
+    estimator = Estimator.from_checkpoint(
+        args.checkpoint, device=args.device, end_network=args.end_network or True
+    )
     pipeline = estimator.resolve(Pipeline.from_args(args))
     detections = _detections(args.segmenter, rgb, depth, str(estimator.device))
     objects = estimator.predict(

@@ -7,8 +7,9 @@ reconstruction's axis-aligned extent, paper 3.3, and the pose is moved to the bo
 so that NOCS-style ``[R|t]`` with ``+-size/2`` describes the box); then, each optional:
 refine with ICP against the observed points, fit each reconstruction's code and pose to
 them (:mod:`cass.inference.shape_fit`), stand objects exactly on the table plane (and
-lay a lying bottle, can or mug on the end its depth shows, and turn a mug to face the handle
-its depth shows), and grow each box to hold the object's observed points.
+lay a lying bottle, can or mug on the end the end network, :mod:`cass.ends`, or its depth
+shows, and turn a mug to face the handle its depth shows), and grow each box to hold the
+object's observed points.
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cass.categories import IDS, by_name, has_handle, is_symmetric, resolve
+from cass.categories import IDS, by_id, by_name, has_handle, is_symmetric, resolve
 from cass.datasets.item import InputSpec
 from cass.datasets.window import depth_to_mm
+from cass.ends.model import END_CATEGORIES, LOOK_ALIKE
 from cass.errors import InputError
 from cass.geometry.boxes import center_on_box, grow_box_to_points
 from cass.geometry.projection import backproject
@@ -49,6 +51,7 @@ from cass.inference.table import (
     choose_end,
     choose_mug_end,
     fit_table_plane,
+    lay_on_end,
     rest_on_table,
     touches,
 )
@@ -90,6 +93,8 @@ class Estimator:
         device: where to run.
         auto_refine: the refinement ``refine="auto"`` applies (default:
             :func:`cass.inference.pipeline.auto_refine` of ``categories``).
+        end_network: a :class:`cass.ends.EndClassifier` for ``ends="network"`` (and what
+            ``ends="auto"`` then means), or ``None``.
 
     Use :meth:`from_checkpoint` to load one; :meth:`predict` on a frame.
     """
@@ -101,6 +106,7 @@ class Estimator:
         spec: InputSpec,
         device="cpu",
         auto_refine: str | None = None,
+        end_network=None,
     ):
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
@@ -112,26 +118,37 @@ class Estimator:
             auto_refine = default_auto_refine(self.categories)
         parse_refine(auto_refine, self.categories)
         self.auto_refine = auto_refine  # what refine="auto" means for this model
+        self.end_network = end_network
 
     def resolve(self, pipeline: Pipeline | None = None) -> Pipeline:
         """``pipeline`` (default :class:`Pipeline()`) with ``refine="auto"`` replaced by
-        :attr:`auto_refine`: the steps that will really run on this model.
+        :attr:`auto_refine`, ``shape="auto"`` and ``ends="auto"`` by what they mean here:
+        the steps that will really run on this model.
 
         Raises:
-            InputError: on a refinement naming a category the model does not have.
+            InputError: on a refinement naming a category the model does not have, or
+                ``ends="network"`` without an end network.
         """
         pipeline = Pipeline() if pipeline is None else pipeline
         if pipeline.refine == "auto":
             pipeline = pipeline.replace(refine=self.auto_refine)
         if pipeline.shape == "auto":
             pipeline = pipeline.replace(shape=auto_shape(self.categories))
+        if pipeline.ends == "auto":
+            pipeline = pipeline.replace(ends="depth" if self.end_network is None else "network")
+        if pipeline.ends == "network" and self.end_network is None:
+            raise InputError("ends='network': this estimator has no end network (--end-network)")
         parse_refine(pipeline.refine, self.categories)
         parse_shape(pipeline.shape, self.categories)
         return pipeline
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path | None = None, device: str = "auto", categories=None
+        cls,
+        path: str | Path | None = None,
+        device: str = "auto",
+        categories=None,
+        end_network: str | Path | bool = True,
     ) -> Estimator:
         """Load ``model.pt`` / ``checkpoint.pt`` of ``cass train`` (default: the bundled model).
 
@@ -140,6 +157,8 @@ class Estimator:
             device: ``auto`` (CUDA when available), ``cpu``, ``cuda``, ``cuda:1`` ...
             categories: if given, the categories the caller expects; a checkpoint made for
                 others is refused.
+            end_network: an ``ends.pt`` of ``cass train-ends``, ``True`` for the bundled
+                one (:func:`cass.pretrained.ends_path`), ``False`` for none.
 
         Raises:
             InputError: missing or foreign file, or other categories than asked.
@@ -180,7 +199,13 @@ class Estimator:
             n_points=mcfg.n_obs_points,
             n_model_points=mcfg.n_points,
         )
-        est = cls(net, cats, spec, _device(device))
+        ends = None
+        if end_network is not False:
+            from cass.ends import EndClassifier
+
+            ends_file = None if end_network is True else end_network
+            ends = EndClassifier.from_file(ends_file, _device(device))
+        est = cls(net, cats, spec, _device(device), end_network=ends)
         est.source = str(path)
         return est
 
@@ -216,20 +241,25 @@ class Estimator:
                 score times the pose head's confidence, or ``"detection"``; ``table``:
                 ``"snap"``, objects resting on the table plane found around them are set
                 exactly upright or on their side (:mod:`cass.inference.table`;
-                :attr:`ObjectEstimate.rest`) and a lying bottle or can is laid on whichever
-                end fits the observed points better after ICP
-                (:func:`~cass.inference.table.choose_end`; :attr:`ObjectEstimate.flipped`),
-                a lying mug on whichever end, turned about its own x axis and without ICP,
-                fits them and leaves room in the depth better
-                (:func:`~cass.inference.table.choose_mug_end`), and a mug is turned about
-                its axis to face the handle seen in its depth
+                :attr:`ObjectEstimate.rest`), a lying bottle, can or mug is laid on the
+                end that ``ends`` finds (:attr:`ObjectEstimate.flipped`), and a mug is
+                turned about its axis to face the handle seen in its depth
                 (:func:`~cass.inference.handle.face_handle`;
                 :attr:`ObjectEstimate.handle_turned`), ``"level"`` the rest pose only,
                 ``"none"`` no change; ``box``: ``"grow"``,
                 after the steps above the reconstruction's box is grown along each object
                 axis to hold the observed depth points within :data:`BOX_NEAR_M` of the
                 reconstruction (:func:`~cass.geometry.boxes.grow_box_to_points`; the
-                reconstruction keeps its place in the camera frame), or ``"recon"``.
+                reconstruction keeps its place in the camera frame), or ``"recon"``;
+                ``ends``: ``"network"``, the end network (:attr:`end_network`,
+                :mod:`cass.ends`) says whether the estimate lies on the wrong end, which
+                then is turned over (a bottle or can by a half turn about the table
+                normal and refined with ICP, :func:`~cass.inference.table.lay_on_end`; a
+                mug about its own x axis), or ``"depth"``, the end whose reconstruction
+                fits the observed points better after ICP
+                (:func:`~cass.inference.table.choose_end`) or, for a mug, without ICP,
+                fits them and leaves room in the depth better
+                (:func:`~cass.inference.table.choose_mug_end`).
             seed: seeds the choice of observed points (results are deterministic).
             depth_name: how warnings name the depth (e.g. its file).
 
@@ -277,25 +307,41 @@ class Estimator:
             refined = mode != "none" and (refined_ids is None or det.class_id in refined_ids)
             fitted = shape == "fit" and (fitted_ids is None or det.class_id in fitted_ids)
             if refined or fitted or plane is not None or box == "grow":
-                observed = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
+                observed, pixels = _observed_points(depth, intr.K, det.mask, ICP_POINTS, seed + j)
             if refined:
                 obj = _refined(obj, observed, scale=mode == "icp-scale")
             if fitted:
                 self._fit_shape(obj, out["code"][j], out["recon"][j], observed)
             if plane is not None and touches(plane, observed):
                 obj.R, obj.rest = rest_on_table(obj.R, plane)
-                if table == "snap" and obj.rest == "lying" and is_symmetric(obj.class_id):
-                    obj.R, obj.t, obj.flipped = choose_end(obj.recon, obj.R, obj.t, observed, plane)
+                if table == "snap" and obj.rest == "lying":
+                    colors = rgb[pixels[:, 0], pixels[:, 1]]
+                    self._lay_on_end(obj, observed, colors, plane, depth, intr.K, steps.ends, seed)
                 if table == "snap" and has_handle(obj.class_id):
-                    if obj.rest == "lying":
-                        obj.R, obj.flipped = choose_mug_end(
-                            obj.recon, obj.R, obj.t, observed, depth, intr.K
-                        )
                     obj.R, obj.t, obj.handle_turned = face_handle(obj.recon, obj.R, obj.t, observed)
             if box == "grow":
                 _grow_box(obj, observed)
             objects.append(obj)
         return objects
+
+    def _lay_on_end(self, obj, observed, colors, plane, depth, K, ends: str, seed: int) -> None:
+        """Lay a lying bottle, can or mug on the end the end network shows
+        (``ends="network"``) or the depth does (``"depth"``, and for other categories
+        symmetric about ``y``: :func:`choose_end`, :func:`choose_mug_end`)."""
+        category = by_id(obj.class_id).name
+        if ends == "network" and category in END_CATEGORIES:
+            logit = self.end_network.turn_logit(
+                category, observed, colors, obj.R, obj.t, obj.size, seed
+            )
+            obj.flipped = bool(logit > 0)
+            if has_handle(obj.class_id):
+                obj.R = obj.R @ LOOK_ALIKE if obj.flipped else obj.R
+            else:
+                obj.R, obj.t = lay_on_end(obj.recon, obj.R, obj.t, observed, plane, obj.flipped)
+        elif has_handle(obj.class_id):
+            obj.R, obj.flipped = choose_mug_end(obj.recon, obj.R, obj.t, observed, depth, K)
+        elif is_symmetric(obj.class_id):
+            obj.R, obj.t, obj.flipped = choose_end(obj.recon, obj.R, obj.t, observed, plane)
 
     def _fit_shape(self, obj: ObjectEstimate, code, network_recon, observed) -> None:
         """Fit ``obj``'s code and pose to ``observed`` (:func:`fit_shape`); its box
@@ -358,16 +404,18 @@ class Estimator:
         return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "code", "confidence")}
 
 
-def _observed_points(depth, K, mask, n: int, seed: int) -> np.ndarray:
-    """Up to ``n`` distinct back-projected depth points of ``mask``, ``(<=n, 3)``."""
+def _observed_points(depth, K, mask, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``n`` distinct back-projected depth points of ``mask``, ``(<=n, 3)``, and their
+    ``(<=n, 2)`` frame pixels (row, col)."""
     y1, x1, y2, x2 = (int(v) for v in mask_bbox(mask))
     K_box = np.array(K, dtype=np.float64)
     K_box[0, 2] -= x1  # the box's own camera: same rays, shifted pixel origin
     K_box[1, 2] -= y1
-    points, _ = backproject(depth[y1:y2, x1:x2], K_box, mask[y1:y2, x1:x2])
+    points, pixels = backproject(depth[y1:y2, x1:x2], K_box, mask[y1:y2, x1:x2])
     if len(points) > n:
-        points = points[np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))]
-    return points
+        keep = np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))
+        points, pixels = points[keep], pixels[keep]
+    return points, pixels + [y1, x1]
 
 
 def _grow_box(obj: ObjectEstimate, observed: np.ndarray) -> None:

@@ -1,8 +1,10 @@
-"""What the estimator does after the network, as one value: refine, shape, score, table, box.
+"""What the estimator does after the network, as one value: refine, shape, score, table, box,
+ends.
 
-A :class:`Pipeline` is the five post-network options of
+A :class:`Pipeline` is the six post-network options of
 :meth:`~cass.inference.estimator.Estimator.predict`, checked when it is made. The
-commands build one from ``--refine``, ``--shape``, ``--score``, ``--table`` and ``--box``
+commands build one from ``--refine``, ``--shape``, ``--score``, ``--table``, ``--box`` and
+``--ends``
 (:meth:`Pipeline.from_args`); :func:`~cass.inference.run_split.infer_split` records it in
 its settings, so results of one pipeline are never mixed with another's.
 
@@ -40,6 +42,8 @@ __all__ = [
     "parse_shape",
     "auto_shape",
     "SHAPE_FIT_CATEGORIES",
+    "ENDS_MODES",
+    "ENDS_HELP",
 ]
 
 # Raised whenever the same options start to give other results, so that `cass infer` does
@@ -49,8 +53,9 @@ __all__ = [
 # mug, after choosing its end; 6: the dense head's pose is its pooled votes,
 # model.vote_radius, which changes a checkpoint's output without changing its file;
 # 7: a lying mug's end is also chosen by the room the depth leaves, table.free_space;
-# 8: shape="auto" fits cameras' and laptops' codes and poses to their depth, shape_fit).
-PIPELINE_REVISION = 8
+# 8: shape="auto" fits cameras' and laptops' codes and poses to their depth, shape_fit;
+# 9: ends="auto" asks the end network which end lying bottles, cans and mugs lie on).
+PIPELINE_REVISION = 9
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (
@@ -88,6 +93,15 @@ TABLE_HELP = (
     "ICP fits its reconstruction to the depth better that way, a lying mug likewise about "
     "its own x axis (without ICP), and a mug about its axis to face the handle its depth "
     "shows; 'level': the rest pose alone; 'none': the network's rotation as it is"
+)
+
+ENDS_MODES = ("network", "depth")
+ENDS_HELP = (
+    "how table='snap' tells which end a lying bottle, can or mug lies on: 'network', the "
+    "end network (cass.ends; the bundled one, or --end-network) reads the colours and shape "
+    "of its depth points in the pose's frame; 'depth', whichever end its reconstruction "
+    "fits the depth better (cass.inference.table.choose_end); default 'auto': network when "
+    "the estimator has one, else depth"
 )
 
 BOX_MODES = ("grow", "recon")
@@ -187,6 +201,9 @@ class Pipeline:
         shape: ``"auto"`` (:func:`auto_shape`), ``"network"`` or ``"fit"``, optionally for
             some categories only (:data:`SHAPE_HELP`, :func:`parse_shape`). It runs after
             ``refine``, before ``table``.
+        ends: ``"auto"`` (``"network"`` when the estimator has an end network, else
+            ``"depth"``), ``"network"`` or ``"depth"`` (:data:`ENDS_HELP`); only with
+            ``table="snap"``.
 
     Raises:
         InputError: on a mode that does not exist, naming the option.
@@ -196,13 +213,15 @@ class Pipeline:
     score: str = "joint"
     table: str = "snap"
     box: str = "grow"
-    shape: str = "auto"  # last, so that the four options before keep their positions
+    shape: str = "auto"  # after the four first, so that they keep their positions
+    ends: str = "auto"
 
     def __post_init__(self) -> None:
         for name, value, allowed in (
             ("score", self.score, SCORE_MODES),
             ("table", self.table, TABLE_MODES),
             ("box", self.box, BOX_MODES),
+            ("ends", self.ends, ("auto", *ENDS_MODES)),
         ):
             if value not in allowed:
                 raise InputError(f"{name}={value!r}: expected one of {list(allowed)}")
@@ -224,10 +243,15 @@ class Pipeline:
 
     @classmethod
     def from_args(cls, args) -> Pipeline:
-        """From the ``--refine``, ``--shape``, ``--score``, ``--table`` and ``--box`` of a
-        command."""
+        """From the ``--refine``, ``--shape``, ``--score``, ``--table``, ``--box`` and
+        ``--ends`` of a command."""
         return cls(
-            refine=args.refine, shape=args.shape, score=args.score, table=args.table, box=args.box
+            refine=args.refine,
+            shape=args.shape,
+            score=args.score,
+            table=args.table,
+            box=args.box,
+            ends=args.ends,
         )
 
     def replace(self, **changes: str) -> Pipeline:
@@ -235,6 +259,6 @@ class Pipeline:
         return dataclasses.replace(self, **changes)
 
     def settings(self) -> dict[str, str]:
-        """``{"refine": ..., "score": ..., "table": ..., "box": ..., "shape": ...}``
-        (JSON-ready)."""
+        """``{"refine": ..., "score": ..., "table": ..., "box": ..., "shape": ..., "ends":
+        ...}`` (JSON-ready)."""
         return dataclasses.asdict(self)

@@ -80,8 +80,8 @@ class ObjectEstimate:
             table plane found in the frame (:mod:`cass.inference.table`), else ``None``.
         grown: whether the box was grown to hold the observed depth points
             (``Estimator.predict``'s ``box="grow"``).
-        flipped: whether a lying object was turned end over end to fit its observed points
-            (``Estimator.predict``'s ``table="snap"``).
+        flipped: whether a lying object was turned end over end, as the end network or
+            its observed points asked (``Estimator.predict``'s ``table="snap"``, ``ends``).
         handle_turned: whether a mug was turned about its axis to face the handle
             seen in its observed points (``table="snap"``; :mod:`cass.inference.handle`).
     """

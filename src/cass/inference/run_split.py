@@ -138,6 +138,9 @@ def infer_split(
         "checkpoint": estimator.source,
         "checkpoint_sha256": _sha256(estimator.source),
     }
+    if pipeline.ends == "network":
+        settings["end_network"] = estimator.end_network.source
+        settings["end_network_sha256"] = _sha256(estimator.end_network.source)
     _check_settings(out, settings, restart)
     results.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / SETTINGS, json.dumps(settings, indent=2) + "\n")

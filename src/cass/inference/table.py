@@ -48,6 +48,7 @@ __all__ = [
     "touches",
     "choose_end",
     "choose_mug_end",
+    "lay_on_end",
     "free_space",
     "end_fit",
     "TABLE_MODES",
@@ -296,13 +297,34 @@ def choose_end(
     """
     R, t = np.asarray(R, np.float64), np.asarray(t, np.float64)
     best = None
-    for flipped, start in ((False, R), (True, axis_angle_to_matrix(plane.normal * np.pi) @ R)):
-        res = refine_pose(recon, start, t, observed)
-        R_end, how = rest_on_table(res.R, plane)
-        t_end = res.t
-        if how != "lying":  # ICP stood it up: keep the start, which lies
-            R_end, t_end = start, t
+    for flipped in (False, True):
+        R_end, t_end = lay_on_end(recon, R, t, observed, plane, flipped)
         fit = end_fit(recon, R_end, t_end, observed)
         if best is None or fit < best[0]:
             best = (fit, R_end, t_end, flipped)
     return best[1], best[2], best[3]
+
+
+def lay_on_end(
+    recon: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    observed: np.ndarray,
+    plane: TablePlane,
+    turned: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """An object lying on ``plane`` on the end ``R`` gives (``turned=False``) or on the other
+    (the half turn about the plane normal through the box centre, ``Rot(n, pi) @ R``),
+    refined with ICP (:func:`cass.inference.icp.refine_pose`, rigid) and set on the plane
+    again (:func:`rest_on_table`). Arguments as for :func:`choose_end`.
+
+    Returns:
+        ``(R', t')``; the start itself when ICP stood the object up.
+    """
+    R, t = np.asarray(R, np.float64), np.asarray(t, np.float64)
+    start = axis_angle_to_matrix(plane.normal * np.pi) @ R if turned else R
+    res = refine_pose(recon, start, t, observed)
+    R_end, how = rest_on_table(res.R, plane)
+    if how != "lying":  # ICP stood it up: keep the start, which lies
+        return start, t
+    return R_end, res.t
