@@ -1,6 +1,7 @@
 """The end network: its input, shapes and gradients, learning, training runs and loading."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -141,6 +142,7 @@ def test_config_values_are_checked_and_overridable(tmp_path):
         load_ends_config(None, ["points=600"])
     with pytest.raises(InputError, match="iterations=0"):
         load_ends_config(None, ["iterations=0"])
+    assert load_ends_config(Path(__file__).parents[1] / "configs" / "ends.yaml") == EndsConfig()
     preset = tmp_path / "ends.yaml"
     preset.write_text("width: 16\nwhat: 1\n")
     with pytest.raises(InputError, match=f"{preset}: unknown key 'what'"):

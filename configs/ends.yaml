@@ -1,0 +1,19 @@
+# The end network (cass train-ends): the bundled ends.pt was trained with these values (the
+# defaults) on the 3,000 train frames of data/cass: 4,607 bottles, cans and mugs, 806 of
+# them lying, 3,000 iterations of batch 64 in 15.6 minutes on one CPU thread beside another
+# job (session 25). A throw-away run with rotation_noise_deg 12 chose 70 and 65 of 87 lying
+# val300 objects' ends right under the bundled model's and the recipe's poses, against 72
+# and 68 for these values.
+width: 128
+points: 256
+sample_points: 512
+iterations: 3000
+batch_size: 64
+lr: 0.001
+weight_decay: 1.0e-5
+decay_at: 2100
+lying_weight: 4.0
+rotation_noise_deg: 6.0
+translation_noise_m: 0.01
+size_jitter: 0.15
+color_jitter: 0.3
