@@ -513,9 +513,16 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert "shape 'fit:camera,laptop', this run has 'network'" in capsys.readouterr().err
     assert main([*again, "--shape", "fit:plate"]) == 2
     assert "shape 'fit:plate': unknown category 'plate'" in capsys.readouterr().err
+    assert main([*again, "--ends", "depth"]) == 2
+    assert "ends 'network', this run has 'depth'" in capsys.readouterr().err
     from cass.inference.pipeline import PIPELINE_REVISION
+    from cass.pretrained import ends_path
 
     settings = json.loads((res / "settings.json").read_text())
+    assert settings["ends"] == "network" and settings["end_network"] == str(ends_path())
+    assert len(settings["end_network_sha256"]) == 64
+    assert main([*again, "--end-network", str(tmp_path / "no_ends.pt")]) == 2
+    assert "no_ends.pt: file not found" in capsys.readouterr().err
     (res / "settings.json").write_text(json.dumps({**settings, "pipeline": 1}))  # older steps
     assert main(again) == 2
     assert f"made with pipeline 1, this run has {PIPELINE_REVISION}" in capsys.readouterr().err

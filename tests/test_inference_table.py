@@ -19,6 +19,7 @@ from cass.inference.table import (
     end_fit,
     fit_table_plane,
     free_space,
+    lay_on_end,
     ransac_plane,
     rest_on_table,
     touches,
@@ -215,6 +216,28 @@ def test_choose_end_turns_a_lying_bottle_onto_the_end_its_depth_shows():
         assert _angle(R[:, 1], R_true[:, 1]) < 3.0  # the neck where the depth shows it
         assert _angle(R[:, 1], plane.normal) == pytest.approx(90.0, abs=1e-6)  # still lying
         assert np.linalg.norm(t - t_true) < 0.01
+
+
+def test_lay_on_end_keeps_or_turns_the_end_it_is_told_and_refines_it():
+    """What the estimator does with the end network's answer: the end it is given (or the
+    other, a half turn about the table normal), refined by ICP and still lying."""
+    plane = TablePlane(np.array([0.0, -1.0, 0.0]), 0.3, 1.0)
+    R_true = np.stack([np.cross([1.0, 0, 0], [0, -1.0, 0]), [1.0, 0, 0], [0, -1.0, 0]], 1)
+    t_true = np.array([0.02, 0.26, 0.8])
+    model, normals = _bottle()
+    cam = model @ R_true.T + t_true
+    observed = cam[(normals @ R_true.T * -cam).sum(1) > 0][::4]
+    recon = _bottle(500, seed=2)[0]
+    wrong = axis_angle_to_matrix(plane.normal * np.pi) @ R_true
+    start_t = t_true + [0.005, 0, 0.004]
+    for start, turned, expected in ((R_true, False, R_true), (wrong, True, R_true)):
+        R, t = lay_on_end(recon, start, start_t, observed, plane, turned)
+        assert _angle(R[:, 1], expected[:, 1]) < 3.0
+        assert _angle(R[:, 1], plane.normal) == pytest.approx(90.0, abs=1e-6)
+        assert np.linalg.norm(t - t_true) < np.linalg.norm(start_t - t_true)  # ICP moved it
+    # told the wrong end, it lies on the wrong end: the answer is obeyed, not second-guessed
+    R, _ = lay_on_end(recon, R_true, start_t, observed, plane, True)
+    assert _angle(R[:, 1], R_true[:, 1]) > 150.0
 
 
 def _mug_body(n=3000, seed=0):
