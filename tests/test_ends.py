@@ -1,6 +1,7 @@
 """The end network: its input, shapes and gradients, learning, training runs and loading."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from cass.ends.samples import EndSamples, load_end_samples
 from cass.ends.train import EndBatches, EndsConfig, load_ends_config, score_ends, train_ends
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics
-from cass.geometry.rotations import axis_angle_to_matrix
+from cass.geometry.rotations import axis_angle_to_matrix, random_rotations
 from cass.training.checkpoint import load_checkpoint, save_checkpoint
 
 SMALL = Intrinsics(577.5 / 4, 577.5 / 4, 79.5, 59.5, 160, 120)
@@ -37,14 +38,13 @@ def data(tmp_path_factory):
     return root
 
 
-def _random_rotation(rng) -> np.ndarray:
-    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    return q * np.sign(np.linalg.det(q))
-
-
 def test_end_input_is_the_points_in_the_estimates_box_frame():
     rng = np.random.default_rng(0)
-    R, t, size = _random_rotation(rng), np.array([0.1, -0.2, 0.9]), np.array([0.03, 0.04, 0.12])
+    R, t, size = (
+        random_rotations(1, rng)[0],
+        np.array([0.1, -0.2, 0.9]),
+        np.array([0.03, 0.04, 0.12]),
+    )
     local = rng.uniform(-0.5, 0.5, (20, 3)) * size
     colors = rng.integers(0, 256, (20, 3)).astype(np.uint8)
     x = end_input(local @ R.T + t, colors, R, t, size)
@@ -63,8 +63,7 @@ def test_the_look_alike_is_the_estimators_half_turn_about_the_table_up_to_a_turn
     the table normal; the end network was asked about R @ LOOK_ALIKE. The two differ by a
     turn about the object's own y axis, which such objects are symmetric about."""
     rng = np.random.default_rng(1)
-    for _ in range(5):
-        R = _random_rotation(rng)
+    for R in random_rotations(5, rng):
         normal = R[:, 0] * np.cos(0.3) + R[:, 2] * np.sin(0.3)  # across y: the object lies
         about_normal = axis_angle_to_matrix(normal * np.pi) @ R
         between = (R @ LOOK_ALIKE).T @ about_normal
@@ -97,7 +96,7 @@ def _cones(n: int, seed: int) -> EndSamples:
     radius = 0.3 * (0.6 - y)
     local = np.stack([radius * np.cos(theta), y, radius * np.sin(theta)], -1) * 0.1
     colors = np.where((y > 0)[..., None], [200, 30, 30], [30, 30, 200]).astype(np.uint8)
-    R = np.stack([_random_rotation(rng) for _ in range(n)])
+    R = random_rotations(n, rng)
     t = rng.uniform(-0.2, 0.2, (n, 3)) + [0, 0, 1]
     points = np.einsum("nij,npj->npi", R, local) + t[:, None]
     return EndSamples(
@@ -140,8 +139,11 @@ def test_config_values_are_checked_and_overridable(tmp_path):
         load_ends_config(None, ["lr"])
     with pytest.raises(InputError, match="points=600 > sample_points=512"):
         load_ends_config(None, ["points=600"])
-    with pytest.raises(InputError, match="iterations=0"):
-        load_ends_config(None, ["iterations=0"])
+    for bad in ("iterations=0", "checkpoint_every=0", "lying_weight=0", "color_jitter=1"):
+        with pytest.raises(InputError, match=f"override '{bad}': ends config {bad}"):
+            load_ends_config(None, [bad])
+    with pytest.raises(InputError, match="override 'lr=fast': config lr='fast'"):
+        load_ends_config(None, ["lr=fast"])
     assert load_ends_config(Path(__file__).parents[1] / "configs" / "ends.yaml") == EndsConfig()
     preset = tmp_path / "ends.yaml"
     preset.write_text("width: 16\nwhat: 1\n")
@@ -151,6 +153,7 @@ def test_config_values_are_checked_and_overridable(tmp_path):
 
 def test_samples_are_each_instances_depth_points_in_its_true_pose(data):
     samples = load_end_samples(data, "train", n_points=64)
+    assert (data / "cache" / "ends" / "train_64.npz").is_file()
     assert len(samples) > 0 and samples.points.shape == (len(samples), 64, 3)
     assert set(samples.category.tolist()) <= {0, 1, 2}
     for i in range(len(samples)):
@@ -158,9 +161,16 @@ def test_samples_are_each_instances_depth_points_in_its_true_pose(data):
         # the observed surface lies in the instance's box (a mask edge may leak a little)
         inside = np.all(np.abs(local) <= samples.size[i] / 2 + 0.01, axis=1)
         assert inside.mean() > 0.9
+    cache = data / "cache" / "ends" / "train_64.npz"
+    written = cache.stat().st_mtime_ns
     again = load_end_samples(data, "train", n_points=64)  # from the cache, the same
     np.testing.assert_array_equal(again.points, samples.points)
-    assert (data / "cache" / "ends" / "train.npz").is_file()
+    assert cache.stat().st_mtime_ns == written
+    # a colour image rewritten (the split fingerprint sees only masks, depth and meta)
+    colour = next((data / "train").glob("*/*_color.png"))
+    os.utime(colour, ns=(written + 10**9, written + 10**9))
+    load_end_samples(data, "train", n_points=64)
+    assert cache.stat().st_mtime_ns != written
     with pytest.raises(InputError, match="split 'test'"):
         load_end_samples(data, "test", n_points=64)
 
@@ -193,15 +203,22 @@ def test_runs_refuse_a_used_folder_a_missing_checkpoint_and_another_network(data
     with pytest.raises(InputError, match="no checkpoint"):
         train_ends(cfg, data, tmp_path / "empty", resume=True, progress=False)
     wider = load_ends_config(None, [*TINY, "iterations=4", "width=16"])
-    with pytest.raises(InputError, match=r"other \['width'\]"):
+    with pytest.raises(InputError, match=r"made with width=8 \(now 16\)"):
         train_ends(wider, data, tmp_path / "run", resume=True, progress=False)
+    reseeded = load_ends_config(None, [*TINY, "iterations=4", "seed=1"])
+    with pytest.raises(InputError, match=r"made with seed=0 \(now 1\)"):
+        train_ends(reseeded, data, tmp_path / "run", resume=True, progress=False)
+    longer = load_ends_config(None, [*TINY, "iterations=4", "log_every=1"])
+    assert (
+        train_ends(longer, data, tmp_path / "run", resume=True, progress=False)["iterations"] == 4
+    )
 
 
 def test_end_network_files_are_checked_by_name(tmp_path):
-    with pytest.raises(InputError, match="file not found"):
+    with pytest.raises(InputError, match=f"{tmp_path / 'none.pt'}: file not found"):
         EndClassifier.from_file(tmp_path / "none.pt")
     save_checkpoint(tmp_path / "model.pt", {"kind": "something"})
-    with pytest.raises(InputError, match="not an ends.pt"):
+    with pytest.raises(InputError, match=f"{tmp_path / 'model.pt'}: not an ends.pt"):
         EndClassifier.from_file(tmp_path / "model.pt")
     net = EndNet(EndNetConfig(width=8, points=16))
     payload = {"kind": "ends", "model": net.state_dict(), "net": net.config.to_dict()}

@@ -523,6 +523,8 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert len(settings["end_network_sha256"]) == 64
     assert main([*again, "--end-network", str(tmp_path / "no_ends.pt")]) == 2
     assert "no_ends.pt: file not found" in capsys.readouterr().err
+    assert main([*again, "--ends", "depth", "--end-network", str(tmp_path / "e.pt")]) == 2
+    assert "e.pt: not used with --ends depth" in capsys.readouterr().err
     (res / "settings.json").write_text(json.dumps({**settings, "pipeline": 1}))  # older steps
     assert main(again) == 2
     assert f"made with pipeline 1, this run has {PIPELINE_REVISION}" in capsys.readouterr().err
@@ -733,6 +735,39 @@ def test_table_snap_changes_lying_bottles_cans_and_mugs_and_turns_mugs_only(data
     assert checked > 0  # (the untrained model lays some bottles and cans down)
 
 
+def test_a_lying_bottle_or_can_is_laid_on_the_end_the_end_network_says(data, model):
+    """Told "turn it", each lying bottle or can ends on the other end of its levelled pose;
+    told "keep it", on the same end (ICP turns it by a little either way)."""
+
+    class Stub:
+        source = "<stub>"
+
+        def __init__(self, answer):
+            self.answer = answer
+
+        def turn_logit(self, *args, **kwargs):
+            return self.answer
+
+    est = Estimator.from_checkpoint(model, device="cpu", end_network=False)
+    checked = 0
+    for record in NocsDataset(data, "test"):
+        dets = GtSegmenter()(record)
+        args = (record.color, record.depth, record.intrinsics)
+        level = est.predict(*args, detections=dets, pipeline=Pipeline(table="level", box="recon"))
+        for answer in (1.0, -1.0):
+            est.end_network = Stub(answer)
+            snap = est.predict(*args, detections=dets, pipeline=Pipeline(box="recon"))
+            for lv, sn in zip(level, snap, strict=True):
+                if sn.rest != "lying" or sn.category not in ("bottle", "can"):
+                    continue  # (a lying bowl keeps the depth's check)
+                checked += 1
+                assert sn.flipped == (answer > 0)
+                assert np.sign(sn.R[:, 1] @ lv.R[:, 1]) == -np.sign(answer)
+                assert abs(sn.R[:, 1] @ lv.R[:, 1]) > 0.9
+        est.end_network = None
+    assert checked > 0
+
+
 @pytest.fixture(scope="module")
 def lying_mug(tmp_path_factory):
     """A rendered frame of a standing mug and a lying one, its ground-truth detections, and
@@ -776,7 +811,8 @@ def test_a_lying_mug_given_its_other_end_is_turned_back_by_the_snap(
     lying_mug, model, monkeypatch, ends
 ):
     """The pipeline turns the lying mug back, whether the bundled end network or the depth
-    tells the ends apart."""
+    tells the ends apart (the network case is a check of the bundled ends.pt on this one
+    rendered mug: a retrained one may answer otherwise)."""
     record, dets, truth, network = lying_mug
     est = Estimator.from_checkpoint(model, device="cpu")
     monkeypatch.setattr(est, "_run", network)

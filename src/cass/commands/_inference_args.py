@@ -53,6 +53,19 @@ def add_pipeline_arguments(p) -> None:
     p.add_argument("--ends", default=d.ends, choices=("auto", *ENDS_MODES), help=ENDS_HELP)
 
 
+def end_network_choice(args) -> str | bool:
+    """``Estimator.from_checkpoint``'s ``end_network`` for ``--ends`` and ``--end-network``:
+    none for ``--ends depth`` (refusing an ``--end-network`` it would not use), else the
+    given file or the bundled one."""
+    from cass.errors import InputError
+
+    if args.ends == "depth":
+        if args.end_network:
+            raise InputError(f"--end-network {args.end_network}: not used with --ends depth")
+        return False
+    return args.end_network or True
+
+
 def apply_threads(threads: int) -> None:
     """Set torch's CPU thread count, refusing a non-positive one."""
     import torch

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from cass.commands._inference_args import add_model_arguments, apply_threads
+from cass.commands._inference_args import (
+    add_model_arguments,
+    apply_threads,
+    end_network_choice,
+)
 
 DESCRIPTION = """\
 Estimate pose, size and shape for every frame of a NOCS-format split and write one NOCS
@@ -50,7 +54,7 @@ def run(args) -> int:
     if args.limit is not None and args.limit < 1:
         raise InputError(f"--limit {args.limit}: expected a positive number of frames")
     estimator = Estimator.from_checkpoint(
-        args.checkpoint, device=args.device, end_network=args.end_network or True
+        args.checkpoint, device=args.device, end_network=end_network_choice(args)
     )
     segmenter = make_segmenter(args.segmenter, str(estimator.device))
     summary = infer_split(

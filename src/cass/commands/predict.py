@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from cass.commands._inference_args import add_model_arguments, apply_threads
+from cass.commands._inference_args import (
+    add_model_arguments,
+    apply_threads,
+    end_network_choice,
+)
 
 DESCRIPTION = """\
 Estimate every object of the known categories in one RGB-D image: 6D pose, metric size
@@ -80,7 +84,7 @@ def run(args) -> int:
     rgb, depth = check_frame(rgb, depth, (f"--rgb {args.rgb}", f"--depth {args.depth}"))
     intr = resolve_intrinsics(args.intrinsics, depth.shape[1], depth.shape[0])
     estimator = Estimator.from_checkpoint(
-        args.checkpoint, device=args.device, end_network=args.end_network or True
+        args.checkpoint, device=args.device, end_network=end_network_choice(args)
     )
     pipeline = estimator.resolve(Pipeline.from_args(args))
     detections = _detections(args.segmenter, rgb, depth, str(estimator.device))

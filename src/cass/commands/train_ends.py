@@ -1,7 +1,7 @@
 """``cass train-ends``: train the end network that turns lying bottles, cans and mugs over.
 
 The run folder gets ``checkpoint.pt`` (resumable state), ``ends.pt`` (what
-``--end-network`` of predict, infer and demo loads), ``config.yaml``, ``scalars.csv``,
+``--end-network`` of predict and infer loads), ``config.yaml``, ``scalars.csv``,
 ``loss.png`` and ``ends_eval.json`` (right answers on the val split's instances).
 """
 
@@ -19,7 +19,7 @@ def add_parser(sub) -> None:
     p.add_argument("--config", default=None, help="YAML preset (configs/ends.yaml)")
     p.add_argument("--data", required=True, help="dataset root (cass generate output or NOCS)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, logs, scores)")
-    p.add_argument("--iterations", type=int, default=None, help="iterations (default 3000)")
+    p.add_argument("--iterations", type=int, default=None, help="the config's iterations")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     add_set_argument(p, "--set lr=3e-4 --set rotation_noise_deg=10 --set workers=2")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")

@@ -17,7 +17,7 @@ import torch
 from cass.categories import by_name, is_symmetric
 from cass.ends.model import END_CATEGORIES, EndNet, EndNetConfig, end_input
 from cass.errors import InputError
-from cass.geometry.rotations import axis_angle_to_matrix
+from cass.geometry.rotations import rotation_about_y
 
 __all__ = ["EndClassifier", "KIND", "VIEWS"]
 
@@ -97,13 +97,14 @@ class EndClassifier:
             raise InputError("end network: no observed points")
         rng = np.random.default_rng(seed)
         n = self.config.points
-        turn_about_y = is_symmetric(by_name(category).id)
+        R = np.asarray(R, np.float64)
+        if is_symmetric(by_name(category).id):
+            frames = R @ rotation_about_y(2 * np.pi * np.arange(VIEWS) / VIEWS)
+        else:
+            frames = np.repeat(R[None], VIEWS, axis=0)
         views = []
-        for k in range(VIEWS):
+        for R_view in frames:
             pick = rng.choice(len(points), n, replace=len(points) < n)
-            R_view = R
-            if turn_about_y:
-                R_view = R @ axis_angle_to_matrix(np.array([0.0, 2 * np.pi * k / VIEWS, 0.0]))
             views.append(end_input(points[pick], colors[pick], R_view, t, size))
         x = torch.from_numpy(np.stack(views)).to(self.device)
         c = torch.full((VIEWS,), END_CATEGORIES.index(category), device=self.device)

@@ -26,11 +26,12 @@ import torch
 from torch import nn
 
 from cass.errors import InputError
+from cass.geometry.rotations import HALF_TURN_X
 
 __all__ = ["END_CATEGORIES", "LOOK_ALIKE", "EndNetConfig", "EndNet", "end_input"]
 
 END_CATEGORIES = ("bottle", "can", "mug")  # the categories whose lying ends are asked
-LOOK_ALIKE = np.diag([1.0, -1.0, -1.0])  # object frame: the end-over-end turn, R @ LOOK_ALIKE
+LOOK_ALIKE = HALF_TURN_X  # object frame: the end-over-end turn, R @ LOOK_ALIKE
 
 
 @dataclass(frozen=True)

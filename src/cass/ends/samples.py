@@ -4,13 +4,14 @@
 instance of :data:`~cass.ends.model.END_CATEGORIES` with at least :data:`MIN_PIXELS`
 depth pixels in its mask, ``points`` of them (drawn without replacement where there are
 enough) with their colours and the instance's ground-truth pose and metric size.
-:func:`load_end_samples` caches the result in ``<root>/cache/ends/<split>.npz`` (written
-atomically, keyed by the split's fingerprint and the point count), so a second run of
-``cass train-ends`` does not read the frames again.
+:func:`load_end_samples` caches the result in ``<root>/cache/ends/<split>_<points>.npz``
+(written atomically, keyed by the split's fingerprint, its colour images and the point
+count), so a second run of ``cass train-ends`` does not read the frames again.
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, fields
 from multiprocessing import get_context
 from pathlib import Path
@@ -29,7 +30,7 @@ from cass.geometry.rest_pose import LYING_TILT_DEG, tilt_from_table
 __all__ = ["EndSamples", "collect_end_samples", "load_end_samples", "MIN_PIXELS"]
 
 MIN_PIXELS = 50  # fewer depth pixels than this: the instance is left out
-_VERSION = 1
+_VERSION = 2  # 2: the key covers the colour images too
 
 
 @dataclass
@@ -55,9 +56,6 @@ class EndSamples:
 
     def __len__(self) -> int:
         return len(self.category)
-
-    def subset(self, index: np.ndarray) -> EndSamples:
-        return EndSamples(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
 
 def _chunk_samples(task: tuple[str, str, str, list[int], int]) -> tuple[int, list[tuple]]:
@@ -139,6 +137,16 @@ def collect_end_samples(
     )
 
 
+def _colour_stats(ds: NocsDataset) -> str:
+    """A digest of the split's colour images' sizes and times (the split fingerprint covers
+    masks, depth and meta only; the end network reads colour too)."""
+    h = hashlib.sha1()
+    for ref in ds.frames:
+        st = ref.path("color").stat()
+        h.update(f"|{st.st_size}|{st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
 def load_end_samples(
     root: str | Path,
     split: str,
@@ -151,8 +159,8 @@ def load_end_samples(
     doc (a stale or unreadable cache file is made again)."""
     ds = NocsDataset(root, split)
     require_frames(ds)
-    path = Path(cache_root or default_cache_root(root)) / "ends" / f"{split}.npz"
-    key = f"{_VERSION}|{split_fingerprint(ds)}|{n_points}"
+    path = Path(cache_root or default_cache_root(root)) / "ends" / f"{split}_{n_points}.npz"
+    key = f"{_VERSION}|{split_fingerprint(ds)}|{_colour_stats(ds)}|{n_points}"
     if path.is_file():
         try:
             with np.load(path) as data:

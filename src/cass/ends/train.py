@@ -31,7 +31,7 @@ from cass.ends.classifier import KIND, EndClassifier
 from cass.ends.model import END_CATEGORIES, LOOK_ALIKE, EndNet, EndNetConfig, end_input
 from cass.ends.samples import EndSamples, load_end_samples
 from cass.errors import InputError
-from cass.geometry.rotations import axis_angle_to_matrix
+from cass.geometry.rotations import axis_angle_to_matrix, rotation_about_y
 from cass.training.checkpoint import (
     git_commit,
     load_checkpoint,
@@ -46,7 +46,16 @@ from cass.training.trainer import select_device
 __all__ = ["EndsConfig", "load_ends_config", "EndBatches", "train_ends", "score_ends"]
 
 TRAIN_KIND = "ends-train"  # the ``kind`` of a resumable ``checkpoint.pt``
-_FIXED = ("width", "points", "sample_points")  # what a resumed run must share
+# what may differ between a run and its resumption: how long, how often it logs and saves,
+# and where it runs; every other value changes the weights it ends with
+_RESUME_MAY_CHANGE = (
+    "iterations",
+    "log_every",
+    "checkpoint_every",
+    "workers",
+    "device",
+    "cache_root",
+)
 
 
 @dataclass
@@ -60,10 +69,12 @@ class EndsConfig:
             from iteration ``decay_at``.
         lying_weight: how much more often a lying instance is drawn.
         rotation_noise_deg, translation_noise_m, size_jitter: how far an example's pose
-            and extents are moved from the truth (standard deviations; a uniform factor
-            in ``1 +- size_jitter`` per axis).
+            and extents are moved from the truth (the root mean square of the turn's angle
+            and of the shift's length, Gaussian; a uniform factor in ``1 +- size_jitter``
+            per axis).
         color_jitter: brightness factor in ``1 +- color_jitter``.
         train_split, val_split: the splits trained on and scored.
+        cache_root: where the sample cache lives ("": ``<root>/cache``).
         log_every, checkpoint_every: iterations.
         workers: processes reading frames for the sample cache.
         seed, device: as for ``cass train``.
@@ -84,6 +95,7 @@ class EndsConfig:
     color_jitter: float = 0.3
     train_split: str = "train"
     val_split: str = "val"
+    cache_root: str = ""
     log_every: int = 50
     checkpoint_every: int = 250
     workers: int = 1
@@ -92,9 +104,17 @@ class EndsConfig:
 
     def __post_init__(self) -> None:
         EndNetConfig(self.width, self.points)  # checks the sizes
-        for name in ("iterations", "batch_size", "sample_points", "log_every", "workers"):
-            if getattr(self, name) < 1:
-                raise InputError(f"ends config {name}={getattr(self, name)}: expected >= 1")
+        positive = ("iterations", "batch_size", "sample_points", "log_every", "workers")
+        for name in (*positive, "checkpoint_every", "lr", "lying_weight"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"ends config {name}={getattr(self, name)}: expected > 0")
+        noises = ("decay_at", "rotation_noise_deg", "translation_noise_m", "size_jitter")
+        for name in (*noises, "weight_decay"):
+            if getattr(self, name) < 0:
+                raise InputError(f"ends config {name}={getattr(self, name)}: expected >= 0")
+        for name in ("size_jitter", "color_jitter"):
+            if not 0 <= getattr(self, name) < 1:
+                raise InputError(f"ends config {name}={getattr(self, name)}: expected in [0, 1)")
         if self.points > self.sample_points:
             raise InputError(
                 f"ends config points={self.points} > sample_points={self.sample_points}"
@@ -114,10 +134,12 @@ def load_ends_config(path: str | Path | None, overrides: list[str] | None = None
     values = EndsConfig().to_dict()
     known = sorted(values)
     source = str(path or "defaults")
+    where = {}  # key -> what set it, for the messages
     for key, value in read_yaml_mapping(path).items():
         if key not in values:
             raise InputError(f"{source}: unknown key {key!r}; expected one of {known}")
-        values[key] = _coerce(value, values[key], key)
+        values[key] = _named(source, lambda v=value, k=key: _coerce(v, values[k], k))
+        where[key] = source
     for item in overrides or []:
         key, sep, raw = item.partition("=")
         key = key.strip()
@@ -125,21 +147,43 @@ def load_ends_config(path: str | Path | None, overrides: list[str] | None = None
             raise InputError(f"override {item!r}: expected key=value, e.g. lr=3e-4")
         if key not in values:
             raise InputError(f"override {item!r}: unknown key {key!r}; expected one of {known}")
-        values[key] = _coerce(raw, EndsConfig().to_dict()[key], key)
-    return EndsConfig(**values)
+        values[key] = _named(f"override {item!r}", lambda r=raw, k=key: _coerce(r, values[k], k))
+        where[key] = f"override {item!r}"
+    try:
+        return EndsConfig(**values)
+    except InputError as exc:
+        key = next((k for k in where if f" {k}=" in f" {exc}"), None)
+        raise InputError(f"{where[key]}: {exc}" if key else str(exc)) from None
+
+
+def _named(source: str, convert):
+    """``convert()``, its InputError prefixed with ``source`` (the file or override)."""
+    try:
+        return convert()
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+def _noisy_pose(
+    R: np.ndarray, t: np.ndarray, rng: np.random.Generator, cfg: EndsConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(R (3, 3), t (3,))`` moved as an estimate would be: turned by a Gaussian rotation
+    vector and shifted by a Gaussian vector whose lengths have the root mean squares
+    ``rotation_noise_deg`` and ``translation_noise_m``."""
+    noise = rng.normal(size=3) * np.radians(cfg.rotation_noise_deg) / np.sqrt(3)
+    shift = rng.normal(size=3) * cfg.translation_noise_m / np.sqrt(3)
+    return R @ axis_angle_to_matrix(noise), t + shift
 
 
 def _example(
     samples: EndSamples, i: int, turned: bool, rng: np.random.Generator, cfg: EndsConfig
 ) -> np.ndarray:
     """``(points, 6)`` network input of sample ``i`` under a noisy, maybe turned, pose."""
-    noise = rng.normal(size=3) * np.radians(cfg.rotation_noise_deg) / np.sqrt(3)
-    R = samples.R[i] @ axis_angle_to_matrix(noise)
+    R, t = _noisy_pose(samples.R[i], samples.t[i], rng, cfg)
     if is_symmetric(by_name(END_CATEGORIES[samples.category[i]]).id):
-        R = R @ axis_angle_to_matrix(np.array([0.0, rng.uniform(0, 2 * np.pi), 0.0]))
+        R = R @ rotation_about_y(rng.uniform(0, 2 * np.pi))
     if turned:
         R = R @ LOOK_ALIKE
-    t = samples.t[i] + rng.normal(size=3) * cfg.translation_noise_m / np.sqrt(3)
     size = samples.size[i] * rng.uniform(1 - cfg.size_jitter, 1 + cfg.size_jitter, 3)
     pick = rng.choice(samples.points.shape[1], cfg.points, replace=False)
     gain = rng.uniform(1 - cfg.color_jitter, 1 + cfg.color_jitter)
@@ -184,19 +228,17 @@ def score_ends(
     classifier: EndClassifier, samples: EndSamples, cfg: EndsConfig, seed: int = 1
 ) -> dict[str, float]:
     """The share of right answers of ``classifier`` on ``samples``, each asked twice: under
-    a noisy estimate of its pose on the right end and on the wrong one (the noise of
-    training). ``{"<category>/lying", "<category>/all", "lying", "all"}``, the last two
-    over every category's instances; a category without lying instances has no
-    ``/lying`` key."""
+    a noisy estimate of its pose on the right end and on the wrong one (the rotation and
+    translation noise of training; the true extents and colours).
+    ``{"<category>/lying", "<category>/all", "lying", "all"}``, the last two over every
+    category's instances; a category without lying instances has no ``/lying`` key."""
     rng = np.random.default_rng(seed)
     right = np.zeros((len(samples), 2), bool)
     for i in range(len(samples)):
         category = END_CATEGORIES[samples.category[i]]
         for turned in (False, True):
-            noise = rng.normal(size=3) * np.radians(cfg.rotation_noise_deg) / np.sqrt(3)
-            R = samples.R[i] @ axis_angle_to_matrix(noise)
+            R, t = _noisy_pose(samples.R[i], samples.t[i], rng, cfg)
             R = R @ LOOK_ALIKE if turned else R
-            t = samples.t[i] + rng.normal(size=3) * cfg.translation_noise_m / np.sqrt(3)
             logit = classifier.turn_logit(
                 category, samples.points[i], samples.colors[i], R, t, samples.size[i], seed=i
             )
@@ -217,12 +259,13 @@ def score_ends(
 def _check_resume(ckpt: dict, cfg: EndsConfig, path: Path) -> None:
     if ckpt.get("kind") != TRAIN_KIND:
         raise InputError(f"checkpoint {path}: not a cass train-ends checkpoint")
-    theirs = ckpt["config"]
-    diff = [k for k in _FIXED if theirs.get(k) != getattr(cfg, k)]
+    theirs, mine = ckpt["config"], cfg.to_dict()
+    diff = [k for k in mine if k not in _RESUME_MAY_CHANGE and theirs.get(k) != mine[k]]
     if diff:
+        was = ", ".join(f"{k}={theirs.get(k)!r} (now {mine[k]!r})" for k in diff)
         raise InputError(
-            f"checkpoint {path} was made with other {diff}; resume with the same config or "
-            "use another --out"
+            f"checkpoint {path} was made with {was}; resume with the same config or use "
+            "another --out"
         )
 
 
@@ -246,10 +289,11 @@ def train_ends(
         raise InputError(f"--resume: no checkpoint in {out}")
     device = select_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    train = load_end_samples(
-        root, cfg.train_split, cfg.sample_points, cfg.workers, progress=progress
+    cache = cfg.cache_root or None
+    train, val = (
+        load_end_samples(root, split, cfg.sample_points, cfg.workers, cache, progress)
+        for split in (cfg.train_split, cfg.val_split)
     )
-    val = load_end_samples(root, cfg.val_split, cfg.sample_points, cfg.workers, progress=progress)
     out.mkdir(parents=True, exist_ok=True)
     net = EndNet(cfg.net).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -18,7 +18,13 @@ __all__ = [
     "rotation_about_y",
     "rotation_angle",
     "random_rotations",
+    "HALF_TURN_X",
 ]
+
+# the half turn about x (read-only): an object turned end over end about its own x axis is
+# ``R @ HALF_TURN_X``, which swaps +y and -y (and +z and -z)
+HALF_TURN_X = np.diag([1.0, -1.0, -1.0])
+HALF_TURN_X.setflags(write=False)
 
 
 def _flat(a: np.ndarray, tail: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, ...]]:

@@ -122,8 +122,9 @@ class Estimator:
 
     def resolve(self, pipeline: Pipeline | None = None) -> Pipeline:
         """``pipeline`` (default :class:`Pipeline()`) with ``refine="auto"`` replaced by
-        :attr:`auto_refine`, ``shape="auto"`` and ``ends="auto"`` by what they mean here:
-        the steps that will really run on this model.
+        :attr:`auto_refine`, ``shape="auto"`` and ``ends="auto"`` by what they mean here
+        (and ``ends`` by ``"depth"`` when ``table`` is not ``"snap"``, which alone asks
+        about ends): the steps that will really run on this model.
 
         Raises:
             InputError: on a refinement naming a category the model does not have, or
@@ -134,7 +135,9 @@ class Estimator:
             pipeline = pipeline.replace(refine=self.auto_refine)
         if pipeline.shape == "auto":
             pipeline = pipeline.replace(shape=auto_shape(self.categories))
-        if pipeline.ends == "auto":
+        if pipeline.table != "snap":
+            pipeline = pipeline.replace(ends="depth")  # only the snap chooses ends: no network
+        elif pipeline.ends == "auto":
             pipeline = pipeline.replace(ends="depth" if self.end_network is None else "network")
         if pipeline.ends == "network" and self.end_network is None:
             raise InputError("ends='network': this estimator has no end network (--end-network)")
@@ -148,7 +151,7 @@ class Estimator:
         path: str | Path | None = None,
         device: str = "auto",
         categories=None,
-        end_network: str | Path | bool = True,
+        end_network: str | Path | bool | None = True,
     ) -> Estimator:
         """Load ``model.pt`` / ``checkpoint.pt`` of ``cass train`` (default: the bundled model).
 
@@ -158,7 +161,7 @@ class Estimator:
             categories: if given, the categories the caller expects; a checkpoint made for
                 others is refused.
             end_network: an ``ends.pt`` of ``cass train-ends``, ``True`` for the bundled
-                one (:func:`cass.pretrained.ends_path`), ``False`` for none.
+                one (:func:`cass.pretrained.ends_path`), ``False`` or ``None`` for none.
 
         Raises:
             InputError: missing or foreign file, or other categories than asked.
@@ -200,7 +203,7 @@ class Estimator:
             n_model_points=mcfg.n_points,
         )
         ends = None
-        if end_network is not False:
+        if end_network not in (False, None):
             from cass.ends import EndClassifier
 
             ends_file = None if end_network is True else end_network
@@ -252,10 +255,11 @@ class Estimator:
                 reconstruction (:func:`~cass.geometry.boxes.grow_box_to_points`; the
                 reconstruction keeps its place in the camera frame), or ``"recon"``;
                 ``ends``: ``"network"``, the end network (:attr:`end_network`,
-                :mod:`cass.ends`) says whether the estimate lies on the wrong end, which
-                then is turned over (a bottle or can by a half turn about the table
-                normal and refined with ICP, :func:`~cass.inference.table.lay_on_end`; a
-                mug about its own x axis), or ``"depth"``, the end whose reconstruction
+                :mod:`cass.ends`) says whether the estimate lies on the wrong end, and a
+                bottle or can is laid on the end it chose (the other one by a half turn
+                about the table normal) and refined with ICP either way
+                (:func:`~cass.inference.table.lay_on_end`), a mug turned about its own x
+                axis when told, without ICP; or ``"depth"``, the end whose reconstruction
                 fits the observed points better after ICP
                 (:func:`~cass.inference.table.choose_end`) or, for a mug, without ICP,
                 fits them and leaves room in the depth better
@@ -325,9 +329,17 @@ class Estimator:
         return objects
 
     def _lay_on_end(self, obj, observed, colors, plane, depth, K, ends: str, seed: int) -> None:
-        """Lay a lying bottle, can or mug on the end the end network shows
-        (``ends="network"``) or the depth does (``"depth"``, and for other categories
-        symmetric about ``y``: :func:`choose_end`, :func:`choose_mug_end`)."""
+        """Lay ``obj``, lying on ``plane``, on the end the end network shows
+        (``ends="network"``, bottles, cans and mugs) or the depth does (``"depth"``, and
+        for other categories symmetric about ``y``: :func:`choose_end`,
+        :func:`choose_mug_end`).
+
+        Args:
+            obj: the estimate, changed in place. observed: ``(P, 3)`` its depth points,
+                camera frame. colors: ``(P, 3)`` uint8 RGB of their pixels.
+            plane: the table. depth: ``(H, W)`` metres. K: ``(3, 3)``.
+            ends: ``"network"`` or ``"depth"``. seed: seeds the network's point subsets.
+        """
         category = by_id(obj.class_id).name
         if ends == "network" and category in END_CATEGORIES:
             logit = self.end_network.turn_logit(
@@ -335,7 +347,8 @@ class Estimator:
             )
             obj.flipped = bool(logit > 0)
             if has_handle(obj.class_id):
-                obj.R = obj.R @ LOOK_ALIKE if obj.flipped else obj.R
+                if obj.flipped:
+                    obj.R = obj.R @ LOOK_ALIKE
             else:
                 obj.R, obj.t = lay_on_end(obj.recon, obj.R, obj.t, observed, plane, obj.flipped)
         elif has_handle(obj.class_id):

@@ -104,12 +104,13 @@ def infer_split(
         segmenter: a frame segmenter (:func:`~cass.inference.segmenters.make_segmenter`).
         out_dir: where ``results/*.pkl``, ``overlays/*.png`` and ``summary.json`` go.
         pipeline: the steps after the network (default :class:`Pipeline()`; see
-            :meth:`~cass.inference.estimator.Estimator.predict`). ``refine="auto"`` is
-            recorded as what it stands for (:meth:`~cass.inference.estimator.Estimator.resolve`).
+            :meth:`~cass.inference.estimator.Estimator.predict`). ``refine``, ``shape``
+            and ``ends`` ``"auto"`` are recorded as what they stand for
+            (:meth:`~cass.inference.estimator.Estimator.resolve`).
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
         restart: when ``out_dir`` holds results made with other settings (data, split,
-            segmenter, pipeline, pipeline revision, checkpoint), delete
+            segmenter, pipeline, pipeline revision, checkpoint, end network), delete
             them and start over; otherwise that is an error. Results made with the same
             settings are always reused.
 

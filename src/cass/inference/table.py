@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 
 from cass.geometry.projection import backproject
 from cass.geometry.rest_pose import LYING_TILT_DEG
-from cass.geometry.rotations import axis_angle_to_matrix
+from cass.geometry.rotations import HALF_TURN_X, axis_angle_to_matrix
 from cass.inference.icp import refine_pose
 
 __all__ = [
@@ -250,7 +250,7 @@ def choose_mug_end(
 ) -> tuple[np.ndarray, bool]:
     """The end-over-end choice for a mug lying on its side.
 
-    A mug's look-alike is the half turn about its own ``x`` axis, ``R @ diag(1, -1, -1)``
+    A mug's look-alike is the half turn about its own ``x`` axis, ``R @ HALF_TURN_X``
     (the turn ``model.flip_canonical`` trains with, :func:`cass.losses.view_canonical_flip`),
     which swaps its open and closed ends and keeps the handle on its side (the half turn
     about the table normal that :func:`choose_end` tries for bottles and cans would move
@@ -268,7 +268,7 @@ def choose_mug_end(
         ``(R', flipped)``.
     """
     R = np.asarray(R, np.float64)
-    turned = R @ np.diag([1.0, -1.0, -1.0])
+    turned = R @ HALF_TURN_X
 
     def cost(pose: np.ndarray) -> float:
         return end_fit(recon, pose, t, observed) + free_space(recon, pose, t, depth, K)
