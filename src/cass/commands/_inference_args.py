@@ -64,14 +64,3 @@ def end_network_choice(args) -> str | bool:
             raise InputError(f"--end-network {args.end_network}: not used with --ends depth")
         return False
     return args.end_network or True
-
-
-def apply_threads(threads: int) -> None:
-    """Set torch's CPU thread count, refusing a non-positive one."""
-    import torch
-
-    from cass.errors import InputError
-
-    if threads < 1:
-        raise InputError(f"--threads {threads}: expected a positive number")
-    torch.set_num_threads(threads)

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from cass.commands._inference_args import add_pipeline_arguments, apply_threads
+from cass.commands._config_args import apply_threads
+from cass.commands._inference_args import add_pipeline_arguments
 
 DESCRIPTION = """\
 Generate a few test frames (instances never seen in training), run the bundled model with

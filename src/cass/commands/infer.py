@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from cass.commands._config_args import apply_threads
 from cass.commands._inference_args import (
     add_model_arguments,
-    apply_threads,
     end_network_choice,
 )
 

@@ -7,7 +7,7 @@ The run folder gets ``checkpoint.pt`` (resumable state), ``ends.pt`` (what
 
 from __future__ import annotations
 
-from cass.commands._config_args import add_set_argument
+from cass.commands._config_args import add_set_argument, apply_threads
 
 
 def add_parser(sub) -> None:
@@ -28,15 +28,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    import torch
 
     from cass.ends.train import load_ends_config, train_ends
-    from cass.errors import InputError
 
-    if args.threads is not None:
-        if args.threads < 1:
-            raise InputError(f"--threads {args.threads}: expected >= 1")
-        torch.set_num_threads(args.threads)
+    apply_threads(args.threads)
     overrides = list(args.overrides)
     if args.iterations is not None:
         overrides.append(f"iterations={args.iterations}")

@@ -7,7 +7,7 @@ and the scores on ``data.eval_split`` in ``segmenter_eval.json`` / ``.md``.
 
 from __future__ import annotations
 
-from cass.commands._config_args import add_set_argument
+from cass.commands._config_args import add_set_argument, apply_threads
 
 
 def add_parser(sub) -> None:
@@ -38,14 +38,10 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import torch
 
-    from cass.errors import InputError
     from cass.segmentation.config import load_segmenter_config
     from cass.segmentation.train import score_run, train_segmenter
 
-    if args.threads is not None:
-        if args.threads < 1:
-            raise InputError(f"--threads {args.threads}: expected >= 1")
-        torch.set_num_threads(args.threads)
+    apply_threads(args.threads)
     overrides = [f"data.root={args.data}", *args.overrides]
     if args.iterations is not None:
         overrides.append(f"schedule.iterations={args.iterations}")

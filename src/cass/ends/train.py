@@ -35,9 +35,9 @@ from cass.geometry.rotations import axis_angle_to_matrix, rotation_about_y
 from cass.training.checkpoint import (
     git_commit,
     load_checkpoint,
-    rng_state,
+    restore_run_state,
+    run_state,
     save_checkpoint,
-    set_rng_state,
 )
 from cass.training.config import _coerce, read_yaml_mapping
 from cass.training.logs import ScalarLog
@@ -304,12 +304,7 @@ def train_ends(
     if resume:
         ckpt = load_checkpoint(latest, map_location=device)
         _check_resume(ckpt, cfg, latest)
-        net.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
-        sched.load_state_dict(ckpt["scheduler"])
-        batches.load_state_dict(ckpt["batches"])
-        set_rng_state(ckpt["rng"])
-        start = int(ckpt["iteration"])
+        start = restore_run_state(ckpt, net, opt, sched, batches)
         log.truncate(start)
     atomic_write_text(out / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
 
@@ -318,12 +313,7 @@ def train_ends(
             latest,
             {
                 "kind": TRAIN_KIND,
-                "model": net.state_dict(),
-                "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(),
-                "batches": batches.state_dict(),
-                "rng": rng_state(),
-                "iteration": done,
+                **run_state(net, opt, sched, batches, done),
                 "config": cfg.to_dict(),
                 "git_commit": git_commit(),
             },

@@ -32,9 +32,9 @@ from cass.segmentation.model import SegNet
 from cass.training.checkpoint import (
     git_commit,
     load_checkpoint,
-    rng_state,
+    restore_run_state,
+    run_state,
     save_checkpoint,
-    set_rng_state,
 )
 from cass.training.logs import ScalarLog
 from cass.training.trainer import select_device
@@ -144,12 +144,7 @@ def train_segmenter(
     if resume:
         ckpt = load_checkpoint(latest, map_location=device)
         _check_resume(ckpt, cfg, latest)
-        net.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
-        sched.load_state_dict(ckpt["scheduler"])
-        batches.load_state_dict(ckpt["batches"])
-        set_rng_state(ckpt["rng"])
-        start = int(ckpt["iteration"])
+        start = restore_run_state(ckpt, net, opt, sched, batches)
         log.truncate(start)
     atomic_write_text(
         out / "config.yaml", yaml.safe_dump(segmenter_config_to_dict(cfg), sort_keys=False)
@@ -160,12 +155,7 @@ def train_segmenter(
             latest,
             {
                 "kind": TRAIN_KIND,
-                "model": net.state_dict(),
-                "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(),
-                "iteration": done,
-                "batches": batches.state_dict(),
-                "rng": rng_state(),
+                **run_state(net, opt, sched, batches, done),
                 "config": segmenter_config_to_dict(cfg),
                 "export": _export_info(cfg, done),
                 "git_commit": git_commit(),

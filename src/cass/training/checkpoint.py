@@ -70,6 +70,30 @@ def set_rng_state(state: dict) -> None:
         torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
 
 
+def run_state(model, optimizer, scheduler, batches, iteration: int) -> dict:
+    """What a single-stage trainer (``train-ends``, ``train-segmenter``) needs to resume
+    exactly: the weights, the optimiser and schedule, its batch sampler's
+    ``state_dict()``, the generators and the iterations done."""
+    return {
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "scheduler": scheduler.state_dict(),
+        "batches": batches.state_dict(),
+        "rng": rng_state(),
+        "iteration": iteration,
+    }
+
+
+def restore_run_state(ckpt: dict, model, optimizer, scheduler, batches) -> int:
+    """Load :func:`run_state`'s parts of ``ckpt`` into the objects; the iterations done."""
+    model.load_state_dict(ckpt["model"])
+    optimizer.load_state_dict(ckpt["optimizer"])
+    scheduler.load_state_dict(ckpt["scheduler"])
+    batches.load_state_dict(ckpt["batches"])
+    set_rng_state(ckpt["rng"])
+    return int(ckpt["iteration"])
+
+
 def save_checkpoint(path: str | Path, payload: dict) -> None:
     """Write ``payload`` (plus the format tag) to ``path`` atomically."""
     data = {"format": FORMAT, **payload}
