@@ -214,6 +214,38 @@ def test_runs_refuse_a_used_folder_a_missing_checkpoint_and_another_network(data
     )
 
 
+def test_several_roots_train_on_the_union_and_a_resume_needs_the_same_data(data, tmp_path):
+    other = tmp_path / "other"
+    for split, seed in (("train", 5), ("val", 6)):
+        cfg = GenerateConfig(
+            out=str(other),
+            split=split,
+            frames=2,
+            seed=seed,
+            intrinsics=SMALL,
+            categories="bottle,can,mug",
+        )
+        generate(cfg, progress=False)
+    mine, theirs = (load_end_samples(root, "train", n_points=64) for root in (data, other))
+    union = EndSamples.concat([mine, theirs])
+    np.testing.assert_array_equal(union.points[len(mine) :], theirs.points)
+    np.testing.assert_array_equal(union.lying[: len(mine)], mine.lying)
+    out = tmp_path / "both"
+    sets = [x for item in [*TINY, "iterations=2"] for x in ("--set", item)]
+    assert (
+        main(["train-ends", "--data", str(data), str(other), "--out", str(out), "--quiet", *sets])
+        == 0
+    )
+    assert load_checkpoint(out / "checkpoint.pt")["train_instances"] == len(mine) + len(theirs)
+    longer = load_ends_config(None, [*TINY, "iterations=4"])
+    with pytest.raises(InputError, match=f"trained on {len(union)} instances"):
+        train_ends(longer, data, out, resume=True, progress=False)
+    assert train_ends(longer, [data, other], out, resume=True, progress=False)["iterations"] == 4
+    cached = load_ends_config(None, [*TINY, f"cache_root={tmp_path / 'cache'}"])
+    with pytest.raises(InputError, match="cache_root=.* with 2 data roots"):
+        train_ends(cached, [data, other], tmp_path / "cached", progress=False)
+
+
 def test_end_network_files_are_checked_by_name(tmp_path):
     with pytest.raises(InputError, match=f"{tmp_path / 'none.pt'}: file not found"):
         EndClassifier.from_file(tmp_path / "none.pt")

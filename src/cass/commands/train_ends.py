@@ -17,7 +17,14 @@ def add_parser(sub) -> None:
         description=__doc__,
     )
     p.add_argument("--config", default=None, help="YAML preset (configs/ends.yaml)")
-    p.add_argument("--data", required=True, help="dataset root (cass generate output or NOCS)")
+    p.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        metavar="DIR",
+        help="dataset root (cass generate output or NOCS); several: trained on the union of "
+        "their train splits, scored on their val splits",
+    )
     p.add_argument("--out", required=True, help="run folder (checkpoints, logs, scores)")
     p.add_argument("--iterations", type=int, default=None, help="the config's iterations")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")

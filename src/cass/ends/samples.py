@@ -57,6 +57,13 @@ class EndSamples:
     def __len__(self) -> int:
         return len(self.category)
 
+    @classmethod
+    def concat(cls, parts: list[EndSamples]) -> EndSamples:
+        """The instances of every part, in order (the parts must share ``P``)."""
+        return cls(
+            **{f.name: np.concatenate([getattr(x, f.name) for x in parts]) for f in fields(cls)}
+        )
+
 
 def _chunk_samples(task: tuple[str, str, str, list[int], int]) -> tuple[int, list[tuple]]:
     root, split, camera_depth, frames, n_points = task

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -270,9 +271,15 @@ def _check_resume(ckpt: dict, cfg: EndsConfig, path: Path) -> None:
 
 
 def train_ends(
-    cfg: EndsConfig, root: str | Path, out_dir: str | Path, resume: bool = False, progress=True
+    cfg: EndsConfig,
+    roots: str | Path | Sequence[str | Path],
+    out_dir: str | Path,
+    resume: bool = False,
+    progress=True,
 ) -> dict:
-    """Train (or resume) the end network on ``root`` and write the run folder (module doc).
+    """Train (or resume) the end network on the ``train_split`` of one dataset root or the
+    union of several (each scored on its ``val_split`` too) and write the run folder
+    (module doc). A resumed run must see as many training instances as it started with.
 
     Returns:
         ``{"iterations", "loss" (mean of the last log interval), "sec_per_it", "scores"}``.
@@ -289,9 +296,20 @@ def train_ends(
         raise InputError(f"--resume: no checkpoint in {out}")
     device = select_device(cfg.device)
     torch.manual_seed(cfg.seed)
+    roots = [roots] if isinstance(roots, str | Path) else list(roots)
+    if cfg.cache_root and len(roots) > 1:
+        raise InputError(
+            f"ends config cache_root={cfg.cache_root!r} with {len(roots)} data roots: their "
+            "caches would share file names; leave cache_root empty (each root keeps its own)"
+        )
     cache = cfg.cache_root or None
     train, val = (
-        load_end_samples(root, split, cfg.sample_points, cfg.workers, cache, progress)
+        EndSamples.concat(
+            [
+                load_end_samples(r, split, cfg.sample_points, cfg.workers, cache, progress)
+                for r in roots
+            ]
+        )
         for split in (cfg.train_split, cfg.val_split)
     )
     out.mkdir(parents=True, exist_ok=True)
@@ -304,6 +322,12 @@ def train_ends(
     if resume:
         ckpt = load_checkpoint(latest, map_location=device)
         _check_resume(ckpt, cfg, latest)
+        if ckpt.get("train_instances", len(train)) != len(train):
+            raise InputError(
+                f"checkpoint {latest} was trained on {ckpt['train_instances']} instances, "
+                f"--data {' '.join(map(str, roots))} has {len(train)}; resume with the same "
+                "data or use another --out"
+            )
         start = restore_run_state(ckpt, net, opt, sched, batches)
         log.truncate(start)
     atomic_write_text(out / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
@@ -314,6 +338,7 @@ def train_ends(
             {
                 "kind": TRAIN_KIND,
                 **run_state(net, opt, sched, batches, done),
+                "train_instances": len(train),
                 "config": cfg.to_dict(),
                 "git_commit": git_commit(),
             },
