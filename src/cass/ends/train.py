@@ -32,7 +32,7 @@ from cass.ends.classifier import KIND, EndClassifier
 from cass.ends.model import END_CATEGORIES, LOOK_ALIKE, EndNet, EndNetConfig, end_input
 from cass.ends.samples import EndSamples, load_end_samples
 from cass.errors import InputError
-from cass.geometry.rotations import axis_angle_to_matrix, rotation_about_y
+from cass.geometry.rotations import axis_angle_to_matrix
 from cass.training.checkpoint import (
     git_commit,
     load_checkpoint,
@@ -165,26 +165,32 @@ def _named(source: str, convert):
         raise InputError(f"{source}: {exc}") from None
 
 
-def _noisy_pose(
-    R: np.ndarray, t: np.ndarray, rng: np.random.Generator, cfg: EndsConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(R (3, 3), t (3,))`` moved as an estimate would be: turned by a Gaussian rotation
-    vector and shifted by a Gaussian vector whose lengths have the root mean squares
-    ``rotation_noise_deg`` and ``translation_noise_m``."""
-    noise = rng.normal(size=3) * np.radians(cfg.rotation_noise_deg) / np.sqrt(3)
-    shift = rng.normal(size=3) * cfg.translation_noise_m / np.sqrt(3)
-    return R @ axis_angle_to_matrix(noise), t + shift
+def _turn_noise(rng: np.random.Generator, cfg: EndsConfig) -> np.ndarray:
+    """``(3, 3)``: a turn by a Gaussian rotation vector whose length has the root mean
+    square ``rotation_noise_deg``, as an estimate's error would be."""
+    return axis_angle_to_matrix(
+        rng.normal(size=3) * np.radians(cfg.rotation_noise_deg) / np.sqrt(3)
+    )
+
+
+def _shift_noise(rng: np.random.Generator, cfg: EndsConfig) -> np.ndarray:
+    """``(3,)`` metres: a Gaussian shift whose length has the root mean square
+    ``translation_noise_m``."""
+    return rng.normal(size=3) * cfg.translation_noise_m / np.sqrt(3)
 
 
 def _example(
     samples: EndSamples, i: int, turned: bool, rng: np.random.Generator, cfg: EndsConfig
 ) -> np.ndarray:
     """``(points, 6)`` network input of sample ``i`` under a noisy, maybe turned, pose."""
-    R, t = _noisy_pose(samples.R[i], samples.t[i], rng, cfg)
+    # the draws in this order, and the turn about y as an axis-angle, as the bundled
+    # ends.pt was trained: the defaults then make that file again, bit for bit
+    R = samples.R[i] @ _turn_noise(rng, cfg)
     if is_symmetric(by_name(END_CATEGORIES[samples.category[i]]).id):
-        R = R @ rotation_about_y(rng.uniform(0, 2 * np.pi))
+        R = R @ axis_angle_to_matrix(np.array([0.0, rng.uniform(0, 2 * np.pi), 0.0]))
     if turned:
         R = R @ LOOK_ALIKE
+    t = samples.t[i] + _shift_noise(rng, cfg)
     size = samples.size[i] * rng.uniform(1 - cfg.size_jitter, 1 + cfg.size_jitter, 3)
     pick = rng.choice(samples.points.shape[1], cfg.points, replace=False)
     gain = rng.uniform(1 - cfg.color_jitter, 1 + cfg.color_jitter)
@@ -238,8 +244,9 @@ def score_ends(
     for i in range(len(samples)):
         category = END_CATEGORIES[samples.category[i]]
         for turned in (False, True):
-            R, t = _noisy_pose(samples.R[i], samples.t[i], rng, cfg)
+            R = samples.R[i] @ _turn_noise(rng, cfg)
             R = R @ LOOK_ALIKE if turned else R
+            t = samples.t[i] + _shift_noise(rng, cfg)
             logit = classifier.turn_logit(
                 category, samples.points[i], samples.colors[i], R, t, samples.size[i], seed=i
             )
