@@ -35,7 +35,6 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-
     from cass.ends.train import load_ends_config, train_ends
 
     apply_threads(args.threads)
