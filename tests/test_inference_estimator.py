@@ -564,7 +564,13 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     )
     summary = json.loads((tmp_path / "demo" / "gt" / "summary.json").read_text())
     assert summary["table"] == "none" and summary["score"] == "joint" and summary["box"] == "recon"
+    ends = str(ends_path())
+    assert main([*demo, "--segmenters", "gt", "--device", "cpu", "--end-network", ends]) == 0
+    settings = json.loads((tmp_path / "demo" / "gt" / "settings.json").read_text())
+    assert settings["ends"] == "network" and settings["end_network"] == ends
     capsys.readouterr()
+    assert main([*demo, "--ends", "depth", "--end-network", ends]) == 2
+    assert "not used with --ends depth" in capsys.readouterr().err
     assert main(["demo", "--threads", "0", "--out", str(tmp_path / "demo")]) == 2
     assert "--threads 0" in capsys.readouterr().err
 

@@ -24,11 +24,7 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
         help="model.pt of `cass train` (default: the bundled cpu-preset model)",
     )
     p.add_argument("--segmenter", default=segmenter_default, metavar="SPEC", help=segmenter_help)
-    p.add_argument(
-        "--end-network",
-        metavar="ENDS",
-        help="ends.pt of `cass train-ends` for --ends network (default: the bundled one)",
-    )
+    add_end_network_argument(p)
     add_pipeline_arguments(p)
     p.add_argument("--device", default="auto", help="auto (CUDA if available), cpu, cuda, ...")
     p.add_argument(
@@ -38,6 +34,14 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
         metavar="N",
         help="torch CPU threads (default 1: faster than 2 for these small networks on the "
         "2-core machine of the README's benchmark)",
+    )
+
+
+def add_end_network_argument(p) -> None:
+    p.add_argument(
+        "--end-network",
+        metavar="ENDS",
+        help="ends.pt of `cass train-ends` for --ends network (default: the bundled one)",
     )
 
 

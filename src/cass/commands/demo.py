@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 from cass.commands._config_args import apply_threads
-from cass.commands._inference_args import add_pipeline_arguments
+from cass.commands._inference_args import (
+    add_end_network_argument,
+    add_pipeline_arguments,
+    end_network_choice,
+)
 
 DESCRIPTION = """\
 Generate a few test frames (instances never seen in training), run the bundled model with
@@ -27,6 +31,7 @@ def add_parser(subparsers) -> None:
         metavar="LIST",
         help="comma-separated: builtin, builtin:CKPT, gt (default builtin,gt)",
     )
+    add_end_network_argument(p)
     add_pipeline_arguments(p)
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads")
@@ -50,6 +55,7 @@ def run(args) -> int:
         specs,
         Pipeline.from_args(args),
         args.device,
+        end_network=end_network_choice(args),
     )
     for name, run_ in runs.items():
         print(f"\n## segmenter: {name}\n")

@@ -59,9 +59,11 @@ def run_demo(
     pipeline: Pipeline | None = None,
     device: str = "auto",
     progress: bool = True,
+    end_network: str | Path | bool = True,
 ) -> dict:
     """Generate ``frames`` test frames and run the model on them with each segmenter and
-    ``pipeline`` (default :class:`~cass.inference.pipeline.Pipeline()`).
+    ``pipeline`` (default :class:`~cass.inference.pipeline.Pipeline()`); ``end_network``
+    as for :meth:`~cass.inference.estimator.Estimator.from_checkpoint`.
 
     Returns:
         ``{segmenter: {"report": EvaluationReport, "objects": [(frame, rows)],
@@ -80,7 +82,7 @@ def run_demo(
         out=str(data), split="test", frames=frames, seed=seed, frames_per_scene=1
     )
     generate(config, progress=progress)
-    estimator = Estimator.from_checkpoint(checkpoint, device=device)
+    estimator = Estimator.from_checkpoint(checkpoint, device=device, end_network=end_network)
     runs = {}
     for spec in segmenters:
         name = spec.split(":")[0]

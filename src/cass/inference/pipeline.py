@@ -98,7 +98,7 @@ TABLE_HELP = (
 ENDS_MODES = ("network", "depth")
 ENDS_HELP = (
     "how table='snap' tells which end a lying bottle, can or mug lies on: 'network', the "
-    "end network (cass.ends; the bundled one, or --end-network of predict and infer) reads "
+    "end network (cass.ends; the bundled one, or --end-network of predict, infer and demo) reads "
     "the colours and shape of its depth points in the pose's frame; 'depth', whichever end "
     "its reconstruction fits the depth better (cass.inference.table.choose_end, "
     "choose_mug_end); default 'auto': network when the estimator has one, else depth"
