@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -151,7 +152,7 @@ def test_config_values_are_checked_and_overridable(tmp_path):
         load_ends_config(preset)
 
 
-def test_samples_are_each_instances_depth_points_in_its_true_pose(data):
+def test_samples_are_each_instances_depth_points_in_its_true_pose(data, monkeypatch):
     samples = load_end_samples(data, "train", n_points=64)
     assert (data / "cache" / "ends" / "train_64.npz").is_file()
     assert len(samples) > 0 and samples.points.shape == (len(samples), 64, 3)
@@ -162,15 +163,22 @@ def test_samples_are_each_instances_depth_points_in_its_true_pose(data):
         inside = np.all(np.abs(local) <= samples.size[i] / 2 + 0.01, axis=1)
         assert inside.mean() > 0.9
     cache = data / "cache" / "ends" / "train_64.npz"
-    written = cache.stat().st_mtime_ns
-    again = load_end_samples(data, "train", n_points=64)  # from the cache, the same
+
+    def key() -> str:
+        with np.load(cache) as stored:
+            return str(stored["key"])
+
+    written = key()
+    with monkeypatch.context() as m:  # a second load reads the cache, not the frames
+        m.setattr("cass.ends.samples.collect_end_samples", None)
+        again = load_end_samples(data, "train", n_points=64)
     np.testing.assert_array_equal(again.points, samples.points)
-    assert cache.stat().st_mtime_ns == written
-    # a colour image rewritten (the split fingerprint sees only masks, depth and meta)
+    # a colour image rewritten (the index's fingerprint sees only masks, depth and meta)
     colour = next((data / "train").glob("*/*_color.png"))
-    os.utime(colour, ns=(written + 10**9, written + 10**9))
+    stat = colour.stat()
+    os.utime(colour, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
     load_end_samples(data, "train", n_points=64)
-    assert cache.stat().st_mtime_ns != written
+    assert key() != written
     with pytest.raises(InputError, match="split 'test'"):
         load_end_samples(data, "test", n_points=64)
 
@@ -247,10 +255,10 @@ def test_several_roots_train_on_the_union_and_a_resume_needs_the_same_data(data,
 
 
 def test_end_network_files_are_checked_by_name(tmp_path):
-    with pytest.raises(InputError, match=f"{tmp_path / 'none.pt'}: file not found"):
+    with pytest.raises(InputError, match=re.escape(f"{tmp_path / 'none.pt'}: file not found")):
         EndClassifier.from_file(tmp_path / "none.pt")
     save_checkpoint(tmp_path / "model.pt", {"kind": "something"})
-    with pytest.raises(InputError, match=f"{tmp_path / 'model.pt'}: not an ends.pt"):
+    with pytest.raises(InputError, match=re.escape(f"{tmp_path / 'model.pt'}: not an ends.pt")):
         EndClassifier.from_file(tmp_path / "model.pt")
     net = EndNet(EndNetConfig(width=8, points=16))
     payload = {"kind": "ends", "model": net.state_dict(), "net": net.config.to_dict()}

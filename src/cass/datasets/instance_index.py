@@ -111,15 +111,17 @@ def _frame_key(ref) -> str:
     return f"{ref.scene}/{ref.frame}"
 
 
-def split_fingerprint(ds: NocsDataset) -> str:
-    """A digest of a split's frame list and of its frames' mask, depth and meta file stats."""
+def split_fingerprint(ds: NocsDataset, kinds: tuple[str, ...] = ("mask", "depth", "meta")) -> str:
+    """A digest of a split's frame list and of the stats (size, mtime) of its frames' files
+    of ``kinds`` (by default what the instance index reads; add ``"color"`` for a cache of
+    colours)."""
     h = hashlib.sha1(f"{INDEX_VERSION}|{ds.kind}|{ds.split}|{ds.camera_depth}".encode())
     manifest = ds.image_dir / "generation.json"
     if manifest.is_file():
         h.update(manifest.read_bytes())
     for ref in ds.frames:
         h.update(_frame_key(ref).encode())
-        for kind in ("mask", "depth", "meta"):
+        for kind in kinds:
             st = ref.path(kind).stat()
             h.update(f"|{st.st_size}|{st.st_mtime_ns}".encode())
     return h.hexdigest()

@@ -11,7 +11,6 @@ count), so a second run of ``cass train-ends`` does not read the frames again.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, fields
 from multiprocessing import get_context
 from pathlib import Path
@@ -30,7 +29,8 @@ from cass.geometry.rest_pose import LYING_TILT_DEG, tilt_from_table
 __all__ = ["EndSamples", "collect_end_samples", "load_end_samples", "MIN_PIXELS"]
 
 MIN_PIXELS = 50  # fewer depth pixels than this: the instance is left out
-_VERSION = 2  # 2: the key covers the colour images too
+_READS = ("mask", "depth", "meta", "color")  # the files whose change makes the cache stale
+_VERSION = 3  # 2: the key covers the colour images too; 3: in the split fingerprint
 
 
 @dataclass
@@ -144,16 +144,6 @@ def collect_end_samples(
     )
 
 
-def _colour_stats(ds: NocsDataset) -> str:
-    """A digest of the split's colour images' sizes and times (the split fingerprint covers
-    masks, depth and meta only; the end network reads colour too)."""
-    h = hashlib.sha1()
-    for ref in ds.frames:
-        st = ref.path("color").stat()
-        h.update(f"|{st.st_size}|{st.st_mtime_ns}".encode())
-    return h.hexdigest()
-
-
 def load_end_samples(
     root: str | Path,
     split: str,
@@ -167,7 +157,7 @@ def load_end_samples(
     ds = NocsDataset(root, split)
     require_frames(ds)
     path = Path(cache_root or default_cache_root(root)) / "ends" / f"{split}_{n_points}.npz"
-    key = f"{_VERSION}|{split_fingerprint(ds)}|{_colour_stats(ds)}|{n_points}"
+    key = f"{_VERSION}|{split_fingerprint(ds, _READS)}|{n_points}"
     if path.is_file():
         try:
             with np.load(path) as data:
