@@ -441,7 +441,7 @@ def test_ddp_two_cpu_processes_stay_in_sync(data, tmp_path):
         "--master_port",
         "29517",
         "-m",
-        "cass.cli",
+        "cass",  # python -m cass, as the docs launch it
         "train",
         "--config",
         str(CONFIGS / "tiny.yaml"),

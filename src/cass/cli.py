@@ -12,7 +12,7 @@ import importlib
 import sys
 
 from cass import __version__
-from cass.errors import InputError
+from cass.errors import InputError, WorkerError
 
 COMMANDS = (
     "demo",
@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         result = args.func(args)
-    except (InputError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
+    except (InputError, WorkerError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
         print(f"cass {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -20,3 +20,7 @@ def check_known_keys(section: str, d: dict, cls: type) -> None:
     unknown = sorted(set(d) - known)
     if unknown:
         raise InputError(f"{section}: unknown key(s) {unknown}; expected some of {sorted(known)}")
+
+
+class WorkerError(RuntimeError):
+    """The worker processes of a parallel job died; the message says why and what to do."""

@@ -1,6 +1,6 @@
 """``cass train``: the three-stage CASS training on a NOCS-format dataset.
 
-Multi-GPU / multi-node: ``torchrun --nproc_per_node K -m cass.cli train ...`` (PyTorch DDP).
+Multi-GPU / multi-node: ``torchrun --nproc_per_node K -m cass train ...`` (PyTorch DDP).
 """
 
 from __future__ import annotations

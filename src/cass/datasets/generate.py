@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import json
-import multiprocessing as mp
 import os
 import zlib
 from dataclasses import asdict, dataclass, field
@@ -25,6 +24,7 @@ from cass.datasets.scene import SceneConfig, make_scene, sample_camera
 from cass.datasets.writer import frame_is_complete, model_is_complete, write_frame, write_model
 from cass.errors import InputError
 from cass.geometry.projection import Intrinsics
+from cass.parallel import spawn_map
 
 __all__ = ["GenerateConfig", "generate", "SPLITS", "DEFAULT_POOL"]
 
@@ -311,11 +311,10 @@ def generate(
                 written += k
                 bar.update(k)
         else:
-            ctx = mp.get_context("spawn")  # EGL contexts do not survive fork
-            with ctx.Pool(workers, initializer=_worker_init) as pool:
-                for _, k in pool.imap_unordered(_task, [(cfg, s) for s in pending]):
-                    written += k
-                    bar.update(k)
+            tasks = [(cfg, s) for s in pending]
+            for _, k in spawn_map(_task, tasks, workers, ordered=False, initializer=_worker_init):
+                written += k
+                bar.update(k)
     finally:
         bar.close()
     return {"frames": total, "written": written, "skipped": done}

@@ -247,11 +247,10 @@ def build_instance_cache(
                 _write_shard(task)
                 bar.update()
         else:
-            import multiprocessing as mp
+            from cass.parallel import spawn_map
 
-            with mp.get_context("spawn").Pool(workers) as pool:
-                for _ in pool.imap_unordered(_write_shard, todo):
-                    bar.update()
+            for _ in spawn_map(_write_shard, todo, workers, ordered=False):
+                bar.update()
     finally:
         bar.close()
 

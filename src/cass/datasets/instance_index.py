@@ -179,15 +179,14 @@ def build_index(
                 entries += frame_entries(ds.load(ds.frames[k]), k)
                 bar.update()
         else:
-            import multiprocessing as mp
+            from cass.parallel import spawn_map
 
             step = 32
             chunks = [list(range(i, min(i + step, len(ds)))) for i in range(0, len(ds), step)]
             tasks = [(str(ds.root), ds.split, ds.camera_depth, c) for c in chunks]
-            with mp.get_context("spawn").Pool(workers) as pool:
-                for done, part in pool.imap(_index_worker, tasks):
-                    entries += part
-                    bar.update(done)
+            for done, part in spawn_map(_index_worker, tasks, workers):
+                entries += part
+                bar.update(done)
     finally:
         bar.close()
     return InstanceIndex.from_entries(frames, entries, fingerprint)

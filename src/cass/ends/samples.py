@@ -12,7 +12,6 @@ count), so a second run of ``cass train-ends`` does not read the frames again.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +24,7 @@ from cass.ends.model import END_CATEGORIES
 from cass.errors import InputError
 from cass.geometry.projection import backproject
 from cass.geometry.rest_pose import LYING_TILT_DEG, tilt_from_table
+from cass.parallel import spawn_map
 
 __all__ = ["EndSamples", "collect_end_samples", "load_end_samples", "MIN_PIXELS"]
 
@@ -125,10 +125,9 @@ def collect_end_samples(
                 + (n_points,)
                 for i in range(0, len(ds), step)
             ]
-            with get_context("spawn").Pool(workers) as pool:
-                for done, part in pool.imap(_chunk_samples, tasks):
-                    rows += part
-                    bar.update(done)
+            for done, part in spawn_map(_chunk_samples, tasks, workers):
+                rows += part
+                bar.update(done)
     finally:
         bar.close()
     if not rows:

@@ -1,6 +1,6 @@
 """Multi-GPU / multi-node training through ``torchrun`` and PyTorch DDP.
 
-Launch with e.g. ``torchrun --nproc_per_node 4 -m cass.cli train ...``; torchrun sets
+Launch with e.g. ``torchrun --nproc_per_node 4 -m cass train ...``; torchrun sets
 ``RANK``, ``WORLD_SIZE`` and ``LOCAL_RANK``, and :func:`init` joins the process group
 (NCCL on CUDA, gloo on CPU). A single process without those variables runs undistributed.
 """
