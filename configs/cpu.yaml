@@ -1,7 +1,7 @@
 # The bundled model's preset (6D rotation output, box term; see ModelConfig.preset("cpu")).
 # At batch 8 = 4 RGB-D instances + 4 shapes, one CPU thread takes about 0.27 / 0.19 / 0.36 s
 # per iteration in stages 1 / 2 / 3, so this schedule is about 110 minutes of steps.
-# The README says how the bundled weights were made (a warm-started chain of these stages).
+# The bundled weights came from a warm-started chain of these stages (docs/results.md).
 # Override anything with --set, e.g. --set schedule.stage1=5000.
 model_preset: cpu
 seed: 0

@@ -1,16 +1,15 @@
 # The bundled model's architecture trained from scratch in one command, about 110 minutes
-# of steps on this 2-core machine (2 threads: a median 0.60 s per iteration in stage 1 in
-# session 19, 0.59 s in stage 2 in session 21), plus loading the data and validating: the
-# cpu preset with the dense pose head whose votes see their own pixel
-# (model.dense_pixels), a separate max-pooled PointNet for the pose features (no_dm,
-# geo_pool), a mean+max-pooled RGB-D encoder, view-canonical end-over-end targets, lying
-# instances drawn 4x and mask/crop augmentation. Stage 3 is off: fine-tuning everything
-# after stage 2 lowered every val AP (README). Stage 1: 3,000 iterations, lr 3e-4, x0.1 at
-# 2,200. Stage 2: 8,000 iterations, lr 3e-4, x0.1 at 5,000 (optim.stage2_decay_every);
-# against session 19's 5,000 (decays at 2,200 and 4,400) it raised all eight val APs of
-# the network alone and halved the cameras' median rotation error (session 21). The
-# bundled weights came from a longer warm-started chain of these stages (README, "The
-# bundled model"); the README compares the two.
+# of steps on a 2-core machine (2 threads: a median 0.60 s per iteration in stage 1, 0.59 s
+# in stage 2), plus loading the data and validating: the cpu preset with the dense pose
+# head whose votes see their own pixel (model.dense_pixels), a separate max-pooled
+# PointNet for the pose features (no_dm, geo_pool), a mean+max-pooled RGB-D encoder,
+# view-canonical end-over-end targets, lying instances drawn 4x and mask/crop
+# augmentation. Stage 3 is off: fine-tuning everything after stage 2 lowered every val AP.
+# Stage 1: 3,000 iterations, lr 3e-4, x0.1 at 2,200. Stage 2: 8,000 iterations, lr 3e-4,
+# x0.1 at 5,000 (optim.stage2_decay_every), better on val than a 5,000-iteration stage 2.
+# The measurements behind these choices are in docs/results.md (Design choices). The
+# bundled weights came from a longer warm-started chain of these stages; docs/results.md
+# compares the two.
 model_preset: cpu
 seed: 0
 device: auto

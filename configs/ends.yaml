@@ -1,11 +1,9 @@
 # The end network (cass train-ends): the bundled ends.pt was trained with these values (the
 # defaults) on the 3,000 train frames of data/cass: 4,607 bottles, cans and mugs, 806 of
 # them lying, 3,000 iterations of batch 64 in 15.6 minutes on one CPU thread beside another
-# job (session 25, runs/ends/r6; in session 26 `cass train-ends --data data/cass --threads
-# 1` made the same weights again, bit for bit). It chose the ends of 69 and 68 of the 87
-# lying val300 objects right under the bundled model's and the recipe's poses. Tried and
-# not kept: translation_noise_m 0.02 with size_jitter 0.3 (70 and 66), rotation_noise_deg
-# 12 (70 and 65), seed 1 and twice the data (session 26, docs/model_history.md).
+# job; `cass train-ends --data data/cass --threads 1` makes the same weights again, bit for
+# bit. How often it chooses the right end, and why these values: docs/results.md (Design
+# choices).
 width: 128
 points: 256
 sample_points: 512

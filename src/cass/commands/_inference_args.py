@@ -32,8 +32,8 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
         type=int,
         default=1,
         metavar="N",
-        help="torch CPU threads (default 1: faster than 2 for these small networks on the "
-        "2-core machine of the README's benchmark)",
+        help="torch CPU threads (default 1: faster than 2 for these small networks on a "
+        "2-core CPU; docs/results.md)",
     )
 
 

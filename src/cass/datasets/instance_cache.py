@@ -293,10 +293,9 @@ class InstanceCache:
     """
 
     # Shard files kept open per process. Training draws windows from random shards, and
-    # reopening one parses its zip directory: with 8 open, a batch of 12 windows from a
-    # 3,000-frame split (188 shards) took a median 0.075 s, with 256 0.059 s (session 21,
-    # a throw-away timing of the training loader; docs/model_history.md).
-    # 256 stays far below the usual limit of 1,024 open files per process.
+    # reopening one parses its zip directory, so keeping many open makes batches faster
+    # (measured: docs/results.md, Design choices). 256 stays far below the usual limit of
+    # 1,024 open files per process.
     MAX_OPEN = 256
 
     def __init__(self, folder: Path, manifest: dict):

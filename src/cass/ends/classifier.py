@@ -23,8 +23,8 @@ __all__ = ["EndClassifier", "KIND", "VIEWS"]
 
 KIND = "ends"  # the ``kind`` entry of an ``ends.pt``
 # views averaged per estimate: for bottles and cans turns of the frame about y (which they
-# are symmetric about), for mugs other point subsets. On the bundled model's lying val300
-# objects the chosen ends were right for 72 of 87 with 8 views, 68 with 1 (session 25).
+# are symmetric about), for mugs other point subsets; 8 get more ends right than 1
+# (measured: docs/results.md, Design choices)
 VIEWS = 8
 
 

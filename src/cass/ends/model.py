@@ -1,9 +1,9 @@
 """The end network: is a lying bottle's, can's or mug's pose estimate on the wrong end?
 
 A bottle, can or mug lying on its side has a look-alike pose: the same object turned end
-over end. The CASS network and the depth tell the two apart badly (the end check by ICP
-fit was right about half the time, README), while the colours and the shape of the ends
-(a neck, a lid, a printed title above the middle, an opening) tell them apart often.
+over end. The CASS network and the depth tell the two apart badly (measured:
+docs/results.md, Design choices), while the colours and the shape of the ends (a neck, a
+lid, a printed title above the middle, an opening) tell them apart often.
 
 The input is the object's observed depth points with their colours, in the object frame of
 a pose estimate: :func:`end_input`. The output is one logit per object, above 0 when the

@@ -63,8 +63,7 @@ KEYS = ("rgb", "choose", "points", "class_id", "border")
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
 # refine's ICP keeps the translation along its least-constrained direction when that is
 # constrained less than this fraction of the best (a laptop's hinge; refine_pose's
-# lock_weak). The hinge's ratio is 0.10 for the median val laptop, 0.21 at the 90th
-# percentile; on val_wide this beat locking every direction below 0.25 (README)
+# lock_weak; measured: docs/results.md, Design choices)
 ICP_LOCK_WEAK = 0.35
 
 

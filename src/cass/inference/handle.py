@@ -1,8 +1,7 @@
 """A mug's turn about its own axis from its handle in the depth points.
 
-The network's yaw of a mug is its weakest rotation: on the 89 standing val300 mugs with the
-handle in view, a median error of 6.5 degrees, 44% within 5 (a throw-away script; README,
-"Measured"). But the depth shows the handle directly: seen along the mug's axis, the
+The network's yaw of a mug is its weakest rotation (measured: docs/results.md, Design
+choices). But the depth shows the handle directly: seen along the mug's axis, the
 body's points lie on a circle and the handle's stick out of it. :func:`face_handle` fits
 that circle to the observed points, takes the points a little beyond it, at the handle's
 height and near the reconstruction, as the handle, and turns the mug about its own axis
@@ -35,14 +34,12 @@ __all__ = [
     "face_handle",
 ]
 
-# Chosen on 300 val frames among 5 / 8 / 12 / 16 mm (README, "Measured").
+# the handle tests below (measured: docs/results.md, Design choices)
 HANDLE_MARGIN_M = 0.012  # a handle point lies this far outside the body's circle, at least,
 HANDLE_REACH_M = 0.05  # and this far at most,
 HANDLE_NEAR_M = 0.03  # within this distance of the posed reconstruction,
 HANDLE_HEIGHTS = (0.15, 0.95)  # and between these fractions of its height: a mask that
-# leaks onto the table (or a neighbour) must not make a handle; these three tests took the
-# builtin segmenter's val300 mugs from 22% to about half within 5 degrees and 5 cm (28%
-# untouched; README)
+# leaks onto the table (or a neighbour) must not make a handle
 HANDLE_MIN_POINTS = 8  # fewer points beyond the circle: no handle seen
 HANDLE_MIN_CONCENTRATION = 0.8  # length of the mean unit direction of the handle points
 HANDLE_MAX_TURN_DEG = 45.0  # a larger turn is more likely a false handle than a wrong yaw

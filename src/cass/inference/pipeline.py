@@ -66,9 +66,9 @@ REFINE_HELP = (
 )
 
 SHAPE_MODES = ("network", "fit")
-# the categories where the fit helped on 100 val frames (README, "Measured"); fitting every
-# object lost APs there (bottles: the end check then picked other ends for a few lying ones)
-# and took 2.6x the time per frame
+# the categories where the fit helps; fitting every object costs APs (bottles: the end check
+# then picks other ends for a few lying ones) and time (measured: docs/results.md, Design
+# choices)
 SHAPE_FIT_CATEGORIES = ("camera", "laptop")
 SHAPE_HELP = (
     "'fit': move each reconstruction's code in the shape space, and its pose, until the "
@@ -105,7 +105,7 @@ ENDS_HELP = (
 )
 
 BOX_MODES = ("grow", "recon")
-# Chosen on 300 val frames among 1 / 2 / 5 % and 1 / 2 / 4 / 6 cm (README, "Measured").
+# both chosen on val frames with benchmarks/box_sweep.py (docs/results.md, Design choices)
 BOX_PERCENTILE = 1.0  # the observed points' extent, robust to stray pixels at mask edges
 BOX_NEAR_M = 0.04  # only points this close to the reconstruction grow the box: a mask that
 # leaks onto the background or a neighbour must not
@@ -173,8 +173,7 @@ def parse_shape(
 def auto_refine(categories: Sequence[str]) -> str:
     """What ``refine="auto"`` means for a model of ``categories``: ICP on laptops
     (``"icp:laptop"``, with the hinge lock) when it has them, else ``"none"``. Laptops are
-    the one class where ICP helped on val, for the bundled model and the ones before it;
-    on test it also helped the ``cpu_dense`` recipe's model (README)."""
+    the one class where ICP helps (measured: docs/results.md, Design choices)."""
     return "icp:laptop" if "laptop" in categories else "none"
 
 

@@ -59,7 +59,7 @@ RING_FRACTION = 0.15  # ring width around the masks, times the square root of a 
 MIN_INLIER_FRACTION = 0.5  # of the ring's points, for the plane to count as the table
 CONTACT_M = 0.03  # an object whose lowest observed points are this close to the plane touches it
 # observed points farther than this from the reconstruction count as this far in end_fit:
-# leaks past the mask edge must not decide (1 / 2 / 3 cm tried on 300 val frames)
+# leaks past the mask edge must not decide (measured: docs/results.md, Design choices)
 END_FIT_CAP_M = 0.02
 # a posed reconstruction's point in front of the observed depth counts up to this far in
 # free_space (a point projected past the object onto the far table or wall is capped too)
@@ -257,7 +257,8 @@ def choose_mug_end(
     the handle across). The pose with the lower :func:`end_fit` plus :func:`free_space`
     is kept: the first alone cannot see that a bottom is drawn where the depth looks into
     the mug's opening. The box centre stays, as the box is symmetric about it. Without
-    ICP, which pulls mugs off more often than onto their pose (README).
+    ICP, which pulls mugs off more often than onto their pose (measured: docs/results.md,
+    Design choices).
 
     Args:
         recon: ``(M, 3)`` the reconstruction, object frame. R: ``(3, 3)``, lying on the

@@ -67,33 +67,29 @@ class ModelConfig:
         pool: how per-point features become a global one, ``"mean"`` (DenseFusion and the
             CASS release average-pool) or ``"max"`` (PointNet).
         rgbd_pool: the RGB-D encoder's own pooling: ``"pool"`` (the default: the value of
-            ``pool``, as before this key existed), ``"mean"``, ``"max"`` or ``"mean+max"``
-            (both concatenated, so its latent heads see 2N features; our addition). The
-            size is the box of the RGB-D code's reconstruction, and a mean of per-point
-            features says little about how far the observed points reach. A mean-pooled
-            checkpoint warm-starts a ``mean+max`` one exactly (the max's weights start at
-            zero; :meth:`CassNet.appended_inputs`). From the bundled model, 3,000 stage-1
-            iterations with it cut the test RGB-D size error (median worst axis, mean of
-            the classes) to 2.92 cm, against 3.15 for the same run with the mean (laptops
-            7.04 to 5.70); not bundled, as val did not choose it after stage 2 (README).
+            ``pool``, so a checkpoint saved without this key keeps its pooling), ``"mean"``,
+            ``"max"`` or ``"mean+max"`` (both concatenated, so its latent heads see 2N
+            features; our addition). The size is the box of the RGB-D code's
+            reconstruction, and a mean of per-point features says little about how far the
+            observed points reach; ``mean+max`` lowers the RGB-D size error (measured:
+            docs/results.md, Design choices). A mean-pooled checkpoint warm-starts a
+            ``mean+max`` one exactly (the max's weights start at zero;
+            :meth:`CassNet.appended_inputs`).
         geo_pool: how F_geo pools its PointNet's per-point features, ``"mean"`` (the
             release; every preset), ``"max"`` or ``"mean+max"`` (both concatenated, so
             F_geo is 2N wide). The weights stay shared with the VAE
             encoder (unless ``no_dm``); only the pooling differs. A mug's handle is 1-3%
-            of its observed points, which a mean hardly sees. On ``cpu``, a max-pooled
-            stage 2 raised the test mugs' IoU50 from 31 to 47 with ground-truth masks,
-            but lost tilt precision on the symmetric classes, and with the builtin
-            segmenter's masks it was worse overall (a max also sees every stray
-            background point); the README has the figures.
+            of its observed points, which a mean hardly sees; a max sees it, but also every
+            stray background point of an imperfect mask (measured: docs/results.md, Design
+            choices).
         decoder_hidden: hidden width of each FoldingNet fold (paper 512).
         template: the decoder's fixed point set, ``"ellipsoid"`` (the paper) or ``"sphere"``.
         template_axes: the ellipsoid's semi-axes (x, y, z); a unit-scale input, not metres.
         pose_hidden: hidden widths of the rotation and of the translation branch of the
             pose head (release 640, 256, 128).
         rotation: the pose head's rotation output, ``"quaternion"`` (the paper) or ``"6d"``
-            (Zhou et al.'s continuous representation, our choice for ``cpu``): on frozen
-            stage-1 features of the ``cpu`` preset, a head trained for 3,000 steps at batch
-            32 reached a 17.2 degree median test error with 6D against 22.7 with quaternions.
+            (Zhou et al.'s continuous representation, our choice for ``cpu``, as it gives
+            the lower rotation error; measured: docs/results.md, Design choices).
         pose_head: ``"global"`` (the paper: one pose per instance from the pooled features)
             or ``"dense"`` (our addition, DenseFusion's per-point voting): every observed
             point's F_geo feature, concatenated with the global [F_vf, F_pho, F_geo], gives
@@ -101,32 +97,24 @@ class ModelConfig:
             weighs each vote's L_pose by its confidence, minus ``confidence_weight * log
             c``, and inference pools the votes (``vote_radius``). A pooled feature averages
             away small asymmetric parts (a mug's handle, a camera's lens); per-point votes
-            near them still see them. On the bundled model's frozen F_vf and F_pho with a
-            separate max-pooled PointNet for F_geo (3,000 steps at batch 32, a scratch
-            harness in issue #4's notes), it cut the median test rotation error from 12.3
-            to 8.1 degrees (mug 48 to 33, laptop 18 to 11, camera 29 to 27).
+            near them still see them (measured: docs/results.md, Design choices).
         dense_pixels: with ``pose_head: dense``, each point's vote also sees the pose
             CNN's per-pixel colour feature at that point's pixel (``pose_pho_channels``
             wide; DenseFusion's pixel-wise fusion; our addition, false by default). The
             averaged F_pho tells a vote nothing about the colour at its own point; the
-            pixel under the point does. A checkpoint without it warm-starts one with it
-            unchanged (:func:`cass.training.checkpoint.init_from_checkpoint` starts the
-            new input columns at zero). Continuing the session-8 bundled model with it for
-            2,500 iterations raised all eight test APs of the default pipeline (10°10cm
-            67.4 to 70.5); the extra iterations were not separated from it (README).
+            pixel under the point does (measured: docs/results.md, Design choices). A
+            checkpoint without it warm-starts one with it unchanged
+            (:func:`cass.training.checkpoint.init_from_checkpoint` starts the new input
+            columns at zero).
         border_inputs: with ``pose_head: dense``, each vote also sees how near its pixel
             is to each image edge and how near the object comes to each
             (``batch["border"]``, :func:`cass.datasets.crops.border_proximity`, and its
             maximum over the observed points, which have depth; 8 inputs, our addition,
             false by default). The crop is moved inside the image, so without them an
-            object cut by the border looks like a smaller whole one; the cut third of the
-            test objects held most of the IoU misses. A checkpoint without them
-            warm-starts one with them unchanged (their weights start at zero, and the
+            object cut by the border looks like a smaller whole one. A checkpoint without
+            them warm-starts one with them unchanged (their weights start at zero, and the
             inputs are 0 for an object away from every edge); turning ``dense_pixels`` on
             later restarts the head's first layers, as the pixel inputs go before these.
-            Measured: continuing the bundled model's stage 2 with them for 1,500
-            iterations did no better than the same run without them, on val or on the cut
-            objects (README); not bundled, and not tried from scratch.
         dense_points: votes trained per instance (a random subset of the observed points,
             to bound the cost); inference uses every observed point.
         confidence_weight: ``w`` of the dense head's ``- w * log c`` term (DenseFusion
@@ -135,48 +123,37 @@ class ModelConfig:
             :func:`cass.models.votes.pool_votes`): the confidence-weighted mean of the
             votes within this distance of their per-axis median translation (the most
             confident vote when none is), or, with 0, DenseFusion's most confident vote.
-            It changes no weights, so it applies to checkpoints trained before it; for
-            the old rule, build the net from ``config.replace(vote_radius=0.0)``. Measured
-            on the bundled model (val300, GT masks, network + confidence): the median
-            translation error 0.86 to 0.66 cm (README).
+            The pooled votes are less noisy than the most confident one (measured:
+            docs/results.md, Design choices). It changes no weights, so it applies to any
+            dense checkpoint; for DenseFusion's rule, build the net from
+            ``config.replace(vote_radius=0.0)``.
         num_classes: number of object classes; class ids are ``1..num_classes``.
         kl_weight: beta, the weight of the KL term in L_CASS. Chamfer is in square metres
-            and the KL in nats summed over channels, so beta is small. A short experiment
-            (``cpu`` widths, the VAE alone, 1200 Adam steps at batch 8 on 144 procedural
-            shapes, validation Chamfer): beta 1e-6 gave 2.0e-4 m^2 (KL ~220 nats), 1e-5
-            gave 3.7e-4 (KL ~24); a plain auto-encoder 1.7e-4.
+            and the KL in nats summed over channels, so beta is small (a larger one costs
+            Chamfer distance; measured: docs/results.md, Design choices).
         logvar_init: initial bias of the log-variance heads: -4 (sigma ~0.14) rather than
-            0, whose unit-variance samples drown the code early on (same experiment at
-            beta 1e-6: 3.4e-4 m^2 with 0 instead of 2.0e-4).
+            0, whose unit-variance samples drown the code early on (measured:
+            docs/results.md, Design choices).
         box_weight: weight of :func:`cass.losses.box_extent_loss` in L_CASS (our addition;
             0 gives the paper's loss). The size is the box of the reconstruction, and
-            Chamfer alone left a few points of each pole of the template 2-3 cm outside the
-            shape: the bundled model of session 2 (``box_weight`` 0) reconstructed test
-            cans 20 cm tall for 12.8 cm (median). Fine-tuning its stage 1 for 3,000
-            iterations at 1.0 cut the median worst-axis size error of the 609 test objects
-            from 6.8 to 2.8 cm (and the val CD from 0.75e-3 to 0.43e-3 m^2).
+            Chamfer alone leaves a few points of each pole of the template outside the
+            shape, so the boxes come out too large (measured: docs/results.md, Design
+            choices).
         pose_weight: weight of L_pose in the stage-3 sum L_CASS + pose_weight * L_pose.
         rot_weight: weight of a direct rotation term added to L_pose (our addition; 0 gives
             the paper's loss): squared Frobenius distance of the rotation matrices, or of
             the y axes for symmetric rows (:func:`cass.losses.rotation_loss`). ADD alone
-            has local minima at flipped poses: on frozen stage-1 features of the ``cpu``
-            preset, a pose head trained on ADD alone stayed at a 137 degree median error
-            in one of two trials (6D output), and reached 16 degrees with this term at 0.05
-            where ADD alone gave 32 (quaternion output, 3,000 steps at batch 32).
+            has local minima at flipped poses (measured: docs/results.md, Design choices).
         flip_canonical: train the ``flip_categories`` on the end-over-end turn of their
             pose whose y axis faces the camera (:func:`cass.losses.view_canonical_flip`;
             our addition; false gives the paper's loss). Upright objects seen from above
             keep their pose. Without it, a lying can whose two ends the view cannot tell
-            apart gets opposite targets whose mean is no pose at all: all 17 lying bottles
-            and 12 lying cans of the test split and 26 of its 28 lying mugs were off by
-            more than 45 degrees, predicted upright. With it and the lying instances drawn
-            4x (``data.lying_repeat``), 24%, 15% and 7% are within 10 degrees, and most of
-            the rest lie on the wrong end (README).
+            apart gets opposite targets whose mean is no pose at all, and lying bottles,
+            cans and mugs come out upright. With it (and the lying instances drawn more
+            often, ``data.lying_repeat``) most of their errors are the wrong end (measured:
+            docs/results.md, Design choices).
         flip_categories: the categories ``flip_canonical`` turns, a comma list of names
-            (default: those with ``flips``, bottle, can and mug). Turning cans only, so
-            that bottles and mugs learn their true ends, did worse after 1,500 iterations
-            from the bundled model: lying training bottles 0% within 10 degrees, against
-            27% (issue #4's notes).
+            (default: those with ``flips``, bottle, can and mug).
         code_weight: weight of the L2 code loss that replaces batch mixing with ``no_bm``.
         no_cass: Table 3 "w/o CASS": the pose head sees [F_pho, F_geo] only (2N).
         no_dm: "w/o DM": F_geo from a separate PointNet, not the VAE's shared encoder.

@@ -1,9 +1,9 @@
 """One pose from the dense pose head's per-point votes.
 
 DenseFusion keeps the most confident vote. The bundled model's confidences are nearly
-uniform over an object's votes (the median effective number of votes, ``1 / sum w^2`` of
-the normalised confidences, is 482-500 of 500 on val), so that vote is close to a random
-one; the votes themselves agree within a degree or two. Their mean is a less noisy
+uniform over an object's votes (measured as the effective number of votes, ``1 / sum w^2``
+of the normalised confidences: docs/results.md, Design choices), so that vote is close to
+a random one; the votes themselves agree within a degree or two. Their mean is a less noisy
 estimate, and taking only the votes near their median translation keeps the stray ones
 (points of an imperfect mask on the table or a neighbour) out of it.
 """

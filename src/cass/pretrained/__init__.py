@@ -4,8 +4,8 @@
 ``no_dm``, ``geo_pool: max``, ``flip_canonical``, ``dense_pixels``, a mean+max-pooled RGB-D
 encoder, lying instances oversampled, mask and crop augmentation; its checkpoint carries
 that config) trained on our generated data, ``segmenter.pt`` the builtin segmenter and
-``ends.pt`` the end network (:mod:`cass.ends`); README ("The bundled model") gives the
-commands that made them and the metrics they reach.
+``ends.pt`` the end network (:mod:`cass.ends`); docs/results.md gives the commands that
+made them and the metrics they reach.
 """
 
 from __future__ import annotations

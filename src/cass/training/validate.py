@@ -4,8 +4,7 @@ Masks are the ground-truth ones (every annotated instance is detected, with dete
 score 1), so the numbers measure pose, size and shape, not detection. The AP ranks each
 object by the network's pose confidence (1 for the global head), the score ``cass infer
 --score joint`` gives with ground-truth masks: with all scores tied, NOCS AP would rank
-in input order. (Until session 9 validation ranked in input order, so val metrics logged
-by older runs are not comparable with newer ones.)
+in input order.
 """
 
 from __future__ import annotations
