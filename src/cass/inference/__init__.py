@@ -23,6 +23,7 @@ _EXPORTS = {
     "make_segmenter": "cass.inference.segmenters",
     "refine_pose": "cass.inference.icp",
     "draw_overlay": "cass.inference.outputs",
+    "nocs_result": "cass.inference.outputs",
     "write_scene_ply": "cass.inference.outputs",
 }
 
