@@ -108,7 +108,8 @@ class InstanceIndex:
 
 
 def _frame_key(ref) -> str:
-    return f"{ref.scene}/{ref.frame}"
+    """``"<scene>/<frame>"``, led by the frame's split within a union of splits."""
+    return f"{ref.split}/{ref.scene}/{ref.frame}" if ref.split else f"{ref.scene}/{ref.frame}"
 
 
 def split_fingerprint(ds: NocsDataset, kinds: tuple[str, ...] = ("mask", "depth", "meta")) -> str:
