@@ -5,20 +5,24 @@ Where they come from, by kind of dataset root:
 - a ``cass generate`` tree: ``obj_models/<split>/<synset>/<model_id>/points.npy``, the
   ``(M, 3)`` metric cloud written with the frames (required: a missing file is an
   :class:`~cass.errors.InputError` naming it);
-- the NOCS data, in order of preference:
+- the NOCS data (:mod:`cass.datasets.nocs_models`), always in the NOCS frame of the
+  ``gts/`` poses, in order of preference:
 
-  1. an SPD-style pickle ``obj_models/<split>.pkl`` (``camera_train``, ``camera_val``,
-     ``real_train``, ``real_test``): ``{model_id: (N, 3)}`` in NOCS units;
-  2. the model mesh: ``obj_models/<train|val>/<synset>/<model_id>/model.obj`` (CAMERA) or
+  1. the model mesh: ``obj_models/<train|val>/<synset>/<model_id>/model.obj`` (CAMERA,
+     mirrored back in z: the files are mirrored against the NOCS frame) or
      ``obj_models/<real_train|real_test>/<model_id>.obj`` (Real), sampled by area
      (:data:`MESH_POINTS` points, seeded by the model id) after centring it on its tight
      box and scaling its box diagonal to 1 (the NOCS normalisation);
+  2. an SPD pickle ``obj_models/<split>.pkl`` (``camera_train``, ``camera_val``,
+     ``real_train``, ``real_test``): ``{model_id: (N, 3)}`` in NOCS units; its mugs,
+     which SPD re-centres on their bodies, are moved back with ``obj_models/mug_meta.pkl``;
   3. otherwise the instance's own NOCS-map values at its visible pixels, with a one-time
      warning: this is only the **visible** part of the surface, so a reconstruction loss
      against it rewards shapes that are open at the back.
 
   NOCS-unit points are made metric with the instance's scale ``s`` (the cube root of
-  ``det`` of its ``sRT``), which also holds CAMERA's per-frame random model scales.
+  ``det`` of its ``sRT``), which also holds CAMERA's per-frame random model scales. For a
+  union of splits (``camera_train+real_train``) each frame's models come from its own split.
 """
 
 from __future__ import annotations
@@ -30,7 +34,15 @@ from pathlib import Path
 import numpy as np
 
 from cass.categories import by_id
-from cass.datasets.reader import load_pickle
+from cass.datasets.nocs_models import (
+    CAMERA_MIRROR,
+    MUG_CLASS_ID,
+    MugMeta,
+    is_camera_split,
+    mesh_path,
+    mug_points_to_nocs,
+)
+from cass.datasets.pickles import load_pickle
 from cass.datasets.record import FrameRecord
 from cass.errors import InputError
 
@@ -38,12 +50,6 @@ __all__ = ["ModelPointSource", "MESH_POINTS", "FALLBACK_POINTS"]
 
 MESH_POINTS = 2048  # points sampled on a NOCS model mesh (NOCS units)
 FALLBACK_POINTS = 2048  # most NOCS-map points kept for an instance without a model
-_NOCS_MODEL_DIRS = {
-    "camera_train": "train",
-    "camera_val": "val",
-    "real_train": "real_train",
-    "real_test": "real_test",
-}
 
 
 class ModelPointSource:
@@ -61,11 +67,15 @@ class ModelPointSource:
         self.kind = kind
         self._clouds: dict[str, np.ndarray] = {}  # per process: path or class/model -> cloud
         self._spd: dict | None = None
+        self._mug_meta = MugMeta(self.root)
+        self._parts: dict[str, ModelPointSource] = {}  # the splits of a union, by name
         self._warned = False
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        state["_clouds"], state["_spd"] = {}, None  # reloaded lazily in worker processes
+        # reloaded lazily in worker processes
+        state["_clouds"], state["_spd"], state["_parts"] = {}, None, {}
+        state["_mug_meta"] = MugMeta(self.root)
         return state
 
     def points_path(self, class_id: int, model_id: str) -> Path:
@@ -86,6 +96,11 @@ class ModelPointSource:
 
     def metric_points(self, record: FrameRecord, row: int) -> np.ndarray:
         """The ``(N0, 3)`` float32 canonical metric cloud of annotated instance ``row``."""
+        if "+" in self.split:  # a union: the frame's own split, "<split>/<scene>/<frame>"
+            part = record.name.split("/")[0]
+            if part not in self._parts:
+                self._parts[part] = ModelPointSource(self.root, part, self.kind)
+            return self._parts[part].metric_points(record, row)
         class_id = int(record.class_ids[row])
         model_id = str(record.model_ids[row])
         if self.kind == "cass":
@@ -113,34 +128,23 @@ class ModelPointSource:
         return self._clouds[key]
 
     def _nocs_model(self, class_id: int, model_id: str) -> np.ndarray | None:
-        """NOCS-unit cloud from an SPD pickle or a model mesh; None when there is neither."""
+        """NOCS-unit cloud in the NOCS frame from the model mesh or an SPD pickle; None when
+        there is neither."""
         key = f"{class_id}/{model_id}"
-        if key in self._clouds:
-            return self._clouds[key]
-        models = self.root / "obj_models"
-        if self._spd is None:
-            pkl = models / f"{self.split}.pkl"
-            self._spd = {}
-            if pkl.is_file():
-                self._spd = load_pickle(pkl)  # SPD's dict: model_id -> (N, 3) points
-        if model_id in self._spd:
-            pts = np.asarray(self._spd[model_id], np.float32)
-            if pts.ndim != 2 or pts.shape[1] != 3:
-                raise InputError(
-                    f"{models / (self.split + '.pkl')}: model {model_id!r} has shape "
-                    f"{pts.shape}; expected (N, 3)"
-                )
+        if key not in self._clouds:
+            mesh = mesh_path(self.root, self.split, class_id, model_id)
+            if not mesh.is_file() and not is_camera_split(self.split):
+                mesh = mesh.with_name(f"{model_id}_norm.obj")
+            if mesh.is_file():
+                pts = self._sample_mesh(mesh, class_id, model_id)
+            else:
+                pts = self._spd_points(class_id, model_id)
+            if pts is None:
+                return None
             self._clouds[key] = pts
-            return pts
-        sub = _NOCS_MODEL_DIRS.get(self.split, self.split)
-        candidates = [
-            models / sub / by_id(class_id).synset / model_id / "model.obj",
-            models / sub / f"{model_id}.obj",
-            models / sub / f"{model_id}_norm.obj",
-        ]
-        mesh = next((p for p in candidates if p.is_file()), None)
-        if mesh is None:
-            return None
+        return self._clouds[key]
+
+    def _sample_mesh(self, mesh: Path, class_id: int, model_id: str) -> np.ndarray:
         from cass.shapes.importer import load_mesh
         from cass.shapes.sampling import sample_surface
 
@@ -149,8 +153,29 @@ class ModelPointSource:
         )
         seed = zlib.crc32(model_id.encode())
         pts = sample_surface(shape.vertices, shape.faces, MESH_POINTS, seed, name=str(mesh))
-        self._clouds[key] = pts.points.astype(np.float32)
-        return self._clouds[key]
+        pts = pts.points.astype(np.float64)
+        if is_camera_split(self.split):
+            pts = pts * CAMERA_MIRROR  # CAMERA's model.obj is mirrored in z against NOCS
+        return pts.astype(np.float32)
+
+    def _spd_points(self, class_id: int, model_id: str) -> np.ndarray | None:
+        pkl = self.root / "obj_models" / f"{self.split}.pkl"
+        if self._spd is None:
+            self._spd = load_pickle(pkl) if pkl.is_file() else {}  # model_id -> (N, 3)
+        if model_id not in self._spd:
+            return None
+        try:
+            pts = np.asarray(self._spd[model_id], np.float64)
+        except (TypeError, ValueError):
+            pts = np.zeros((0,))
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0 or not np.isfinite(pts).all():
+            raise InputError(
+                f"{pkl}: model {model_id!r} has shape {pts.shape}; expected (N, 3) points"
+            )
+        if class_id == MUG_CLASS_ID:  # SPD re-centres mugs on their bodies: move them back
+            shift, scale = self._mug_meta.get(model_id, str(pkl))
+            pts = mug_points_to_nocs(pts, shift, scale)
+        return pts.astype(np.float32)
 
     def _from_nocs_map(self, record: FrameRecord, row: int) -> np.ndarray:
         if not self._warned:
