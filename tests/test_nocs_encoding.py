@@ -33,12 +33,12 @@ def test_depth_mm_round_trip_and_rounding(tmp_path):
 
 
 def test_camera_three_channel_depth_is_decoded_like_nocs():
-    mm = np.array([[1234, CAMERA_NO_DEPTH], [0, 65000 // 2]])
+    mm = np.array([[1234, CAMERA_NO_DEPTH], [0, 19990]])
     img = np.zeros((2, 2, 3), np.uint8)
     img[..., 1] = mm // 256
     img[..., 2] = mm % 256
     depth = depth_from_png(img)
-    np.testing.assert_allclose(depth, [[1.234, 0.0], [0.0, 32.5]], rtol=1e-6)
+    np.testing.assert_allclose(depth, [[1.234, 0.0], [0.0, 19.99]], rtol=1e-6)
 
 
 def test_mask_background_255_and_0_and_channel_2():

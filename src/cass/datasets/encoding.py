@@ -37,6 +37,10 @@ __all__ = [
 ]
 
 CAMERA_NO_DEPTH = 32001
+# CAMERA's 3-channel depth holds object depths of a few metres (and CAMERA_NO_DEPTH): an
+# 8-bit colour image read that way puts most pixels beyond this
+CAMERA_DEPTH_MAX_MM = 20000
+CAMERA_FAR_SHARE = 0.01  # the share of such pixels that marks an image as not a depth
 MASK_BACKGROUND = 255
 # The "sub" row filter, zlib level 1 and the RLE strategy: on our sensor-noisy frames this
 # encodes ~3x faster than OpenCV's defaults for files within 10% of their size (measured:
@@ -91,12 +95,29 @@ def depth_from_png(img: np.ndarray, path="depth") -> np.ndarray:
     """Decode a NOCS depth image to ``(H, W)`` float32 metres (0 = none).
 
     Accepts uint16 single-channel millimetres (Real, composed CAMERA depth, ours) and
-    CAMERA's 3-channel encoding.
+    CAMERA's 8-bit 3-channel encoding. A 3-channel image whose pixels mostly decode beyond
+    :data:`CAMERA_DEPTH_MAX_MM` (a colour image given as depth) is refused.
     """
     if img.ndim == 3:
-        if img.shape[2] < 3:
-            raise InputError(f"{path}: depth image has {img.shape[2]} channels; expected 1 or 3")
+        if img.shape[2] != 3:
+            raise InputError(
+                f"{path}: depth image has {img.shape[2]} channels; expected 1 (uint16 "
+                "millimetres) or 3 (CAMERA's 8-bit encoding)"
+            )
+        if img.dtype != np.uint8:
+            raise InputError(
+                f"{path}: a 3-channel {img.dtype} image; expected one channel of uint16 "
+                "millimetres, or CAMERA's 8-bit 3-channel depth"
+            )
         mm = img[:, :, 1].astype(np.uint32) * 256 + img[:, :, 2].astype(np.uint32)
+        far = float(np.mean((mm > CAMERA_DEPTH_MAX_MM) & (mm != CAMERA_NO_DEPTH)))
+        if far > CAMERA_FAR_SHARE:
+            raise InputError(
+                f"{path}: an 8-bit 3-channel image that does not read as CAMERA's depth "
+                f"(channel 1 x 256 + channel 2, OpenCV order): {far:.0%} of its pixels would "
+                f"lie beyond {CAMERA_DEPTH_MAX_MM / 1000:g} m (a colour image?); expected one "
+                "channel of uint16 millimetres, or CAMERA's 3-channel depth"
+            )
         mm[mm == CAMERA_NO_DEPTH] = 0
     elif img.ndim == 2:
         if img.dtype != np.uint16:

@@ -55,7 +55,7 @@ def read_depth(path: str | Path, depth_scale: float = 0.001) -> np.ndarray:
         if raw.ndim == 3 and raw.shape[2] == 3:
             from cass.datasets.encoding import depth_from_png
 
-            return depth_from_png(raw, p) * np.float32(depth_scale / 0.001)
+            return depth_from_png(raw, f"--depth {p}") * np.float32(depth_scale / 0.001)
     if raw.ndim != 2 or not np.issubdtype(raw.dtype, np.number):
         raise InputError(
             f"--depth {p}: expected a single-channel depth image, got {raw.dtype} {raw.shape}"
