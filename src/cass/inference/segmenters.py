@@ -9,8 +9,11 @@ NOCS-format split) to :class:`~cass.inference.records.Detection` objects:
   ``rois``, ``scores``, ``masks (H, W, N)``) or the DualPoseNet format (``pred_class_ids``,
   ``pred_bboxes``, ``pred_scores``, ``pred_masks``), found as
   ``results_<split>_<scene>_<frame>.pkl`` (split without ``camera_`` / ``real_``, as SPD
-  names them, or in full) in ``PATH`` or ``PATH/<split>``: the REAL275 protocol of
-  CASS and SPD;
+  names them, or in full) in ``PATH`` or in its subfolder of the split: SPD's
+  ``mrcnn_results/val`` and ``mrcnn_results/real_test``, DualPoseNet's
+  ``segmentation_results/CAMERA25`` and ``REAL275``, or the split's own name. This is the
+  REAL275 protocol of CASS and SPD (which ranks by these detections' scores:
+  :func:`~cass.inference.pipeline.auto_score`);
 - ``builtin[:CHECKPOINT]``: our own :class:`cass.segmentation.BuiltinSegmenter` (the
   bundled one by default), which needs only RGB-D and so also runs on a user's images.
 """
@@ -22,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cass.categories import CATEGORIES
 from cass.errors import InputError
 from cass.inference.records import Detection
 
@@ -35,6 +39,14 @@ __all__ = [
 
 SPD_KEYS = ("class_ids", "scores", "masks")
 DUALPOSENET_KEYS = ("pred_class_ids", "pred_scores", "pred_masks")
+# the subfolders of a results folder that hold a split's pickles, besides the split's name
+SPLIT_FOLDERS = {
+    "camera_train": ("train",),
+    "camera_val": ("val", "CAMERA25"),  # SPD's mrcnn_results/val, DualPoseNet's CAMERA25
+    "real_train": (),
+    "real_test": ("REAL275",),  # SPD's mrcnn_results/real_test, DualPoseNet's REAL275
+}
+_MAX_CLASS_ID = max(c.id for c in CATEGORIES)
 
 
 class GtSegmenter:
@@ -71,12 +83,21 @@ def detections_from_pickle(data: dict, source: str, shape: tuple[int, int]) -> l
             f"{source}: neither SPD ({', '.join(SPD_KEYS)}) nor DualPoseNet "
             f"({', '.join(DUALPOSENET_KEYS)}) Mask R-CNN keys; it has {sorted(data)}"
         )
-    cls = np.asarray(data[keys[0]]).reshape(-1).astype(int)
-    scores = np.asarray(data[keys[1]], dtype=np.float64).reshape(-1)
-    masks = np.asarray(data[keys[2]])
+    try:
+        cls = np.asarray(data[keys[0]]).reshape(-1).astype(int)
+        scores = np.asarray(data[keys[1]], dtype=np.float64).reshape(-1)
+        masks = np.asarray(data[keys[2]])
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{source}: {', '.join(keys)}: not numeric arrays ({exc})") from None
     n = len(cls)
     if n == 0:
         return []
+    bad = (cls < 1) | (cls > _MAX_CLASS_ID)
+    if bad.any():
+        raise InputError(
+            f"{source}: key {keys[0]!r} holds {cls.tolist()}; expected NOCS class ids 1 to "
+            f"{_MAX_CLASS_ID} ({', '.join(f'{c.id}={c.name}' for c in CATEGORIES)})"
+        )
     if masks.ndim == 2 and n == 1:
         masks = masks[:, :, None]
     if masks.shape != (*shape, n) or len(scores) != n:
@@ -111,7 +132,8 @@ class PrecomputedSegmenter:
         short = split.split("_")[-1]
         names = [f"results_{s}_{scene}_{frame}.pkl" for s in dict.fromkeys((short, split))]
         tried = []
-        for folder in (self.folder, self.folder / split):
+        subfolders = (split, *SPLIT_FOLDERS.get(split, ()))
+        for folder in (self.folder, *(self.folder / sub for sub in subfolders)):
             for name in names:
                 p = folder / name
                 if p.is_file():
