@@ -453,7 +453,7 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     report = json.loads((out / "detections.json").read_text())
     assert len(report["objects"]) == len(record.class_ids)
     assert all(isinstance(o["shape_fitted"], bool) for o in report["objects"])
-    assert report["score"] == "joint"
+    assert report["score"] == "detection"  # --score auto: precomputed detections keep theirs
     for name in ("overlay.png", "scene.ply", "masks.png", "results_predict.pkl"):
         assert (out / name).is_file(), name
     # wrong-size depth: a clear one-line error, exit code 2

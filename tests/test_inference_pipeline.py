@@ -13,6 +13,7 @@ from cass.inference.pipeline import (
     SHAPE_MODES,
     TABLE_MODES,
     Pipeline,
+    auto_score,
     auto_shape,
     parse_shape,
 )
@@ -46,6 +47,15 @@ def test_every_mode_of_each_option_is_accepted():
         assert Pipeline(shape=shape).shape == shape
     for ends in ("auto", *ENDS_MODES):
         assert Pipeline(ends=ends).ends == ends
+
+
+def test_auto_score_ranks_precomputed_detections_by_their_own_scores():
+    assert auto_score("precomputed") == "detection"
+    assert auto_score("builtin") == auto_score("gt") == "joint"
+    auto = Pipeline(score="auto")
+    assert auto.for_segmenter("precomputed").score == "detection"
+    assert auto.for_segmenter("gt") == auto.replace(score="joint")
+    assert Pipeline(score="joint").for_segmenter("precomputed").score == "joint"  # as asked
 
 
 def test_auto_shape_fits_the_cameras_and_laptops_a_model_has():

@@ -51,7 +51,7 @@ def add_pipeline_arguments(p) -> None:
     d = Pipeline()
     p.add_argument("--refine", default=d.refine, metavar="MODE[:CATEGORIES]", help=REFINE_HELP)
     p.add_argument("--shape", default=d.shape, metavar="MODE[:CATEGORIES]", help=SHAPE_HELP)
-    p.add_argument("--score", default=d.score, choices=SCORE_MODES, help=SCORE_HELP)
+    p.add_argument("--score", default="auto", choices=("auto", *SCORE_MODES), help=SCORE_HELP)
     p.add_argument("--table", default=d.table, choices=TABLE_MODES, help=TABLE_HELP)
     p.add_argument("--box", default=d.box, choices=BOX_MODES, help=BOX_HELP)
     p.add_argument("--ends", default=d.ends, choices=("auto", *ENDS_MODES), help=ENDS_HELP)

@@ -86,7 +86,8 @@ def run(args) -> int:
     estimator = Estimator.from_checkpoint(
         args.checkpoint, device=args.device, end_network=end_network_choice(args)
     )
-    pipeline = estimator.resolve(Pipeline.from_args(args))
+    kind = args.segmenter.partition(":")[0]  # precomputed detections: ranked by their scores
+    pipeline = estimator.resolve(Pipeline.from_args(args).for_segmenter(kind))
     detections = _detections(args.segmenter, rgb, depth, str(estimator.device))
     objects = estimator.predict(
         rgb,

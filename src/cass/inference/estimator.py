@@ -124,13 +124,16 @@ class Estimator:
         """``pipeline`` (default :class:`Pipeline()`) with ``refine="auto"`` replaced by
         :attr:`auto_refine`, ``shape="auto"`` and ``ends="auto"`` by what they mean here
         (and ``ends`` by ``"depth"`` when ``table`` is not ``"snap"``, which alone asks
-        about ends): the steps that will really run on this model.
+        about ends), ``score="auto"`` by ``"joint"`` (no segmenter is known here; resolve
+        it first with :meth:`Pipeline.for_segmenter`): the steps that will really run on
+        this model.
 
         Raises:
             InputError: on a refinement naming a category the model does not have, or
                 ``ends="network"`` without an end network.
         """
         pipeline = Pipeline() if pipeline is None else pipeline
+        pipeline = pipeline.for_segmenter("")  # score "auto" without a segmenter: joint
         if pipeline.refine == "auto":
             pipeline = pipeline.replace(refine=self.auto_refine)
         if pipeline.shape == "auto":

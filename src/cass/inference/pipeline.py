@@ -10,6 +10,9 @@ its settings, so results of one pipeline are never mixed with another's.
 
 ``Pipeline()`` is the default pipeline; :meth:`Pipeline.paper` is the network as the CASS
 paper scores it, and :meth:`Pipeline.network` the network ranked by its own confidence.
+The commands' ``--score auto`` (their default) ranks precomputed Mask R-CNN detections by
+their own scores, as the REAL275 protocol does, and everything else by the joint score
+(:func:`auto_score`); re-ranking precomputed detections warns (:class:`ProtocolWarning`).
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ __all__ = [
     "auto_refine",
     "SCORE_MODES",
     "SCORE_HELP",
+    "auto_score",
+    "ProtocolWarning",
     "TABLE_MODES",
     "TABLE_HELP",
     "BOX_MODES",
@@ -81,10 +86,23 @@ SHAPE_HELP = (
 
 SCORE_MODES = ("joint", "detection")
 SCORE_HELP = (
-    "what each object's score is: 'joint' (default), the detection score times the pose "
-    "head's confidence, which ranks good poses first; 'detection', the segmenter's score "
-    "alone, as the CASS paper's evaluation ranks"
+    "what each object's score is: 'joint', the detection score times the pose head's "
+    "confidence, which ranks good poses first; 'detection', the segmenter's score alone, as "
+    "the CASS paper's evaluation and the REAL275 protocol rank; default 'auto': detection "
+    "with --segmenter precomputed:... (the protocol), else joint"
 )
+
+
+class ProtocolWarning(UserWarning):
+    """Precomputed detections (the REAL275 protocol's) re-ranked by another score."""
+
+
+def auto_score(segmenter: str) -> str:
+    """What ``score="auto"`` means with a segmenter named ``segmenter`` (its ``name``, or
+    the kind of a ``--segmenter`` spec): ``"detection"`` for ``"precomputed"`` Mask R-CNN
+    results, which the REAL275 protocol ranks by the detector's score, else ``"joint"``."""
+    return "detection" if segmenter == "precomputed" else "joint"
+
 
 TABLE_HELP = (
     "'snap' (default): find the table plane in the depth around the objects and turn each "
@@ -195,7 +213,9 @@ class Pipeline:
             ``"icp:laptop,bottle"`` (:func:`parse_refine`; the categories are checked
             against a model by ``Estimator.resolve``).
         score: ``"joint"``: the detection score times the pose head's confidence;
-            ``"detection"``: the detection score alone (:data:`SCORE_HELP`).
+            ``"detection"``: the detection score alone (:data:`SCORE_HELP`); ``"auto"``:
+            :func:`auto_score` of the segmenter (:meth:`for_segmenter`; ``"joint"`` where
+            none is known, as for detections given to ``Estimator.predict``).
         table: ``"snap"``, ``"level"`` or ``"none"`` (:data:`TABLE_HELP`).
         box: ``"grow"`` or ``"recon"`` (:data:`BOX_HELP`).
         shape: ``"auto"`` (:func:`auto_shape`), ``"network"`` or ``"fit"``, optionally for
@@ -218,7 +238,7 @@ class Pipeline:
 
     def __post_init__(self) -> None:
         for name, value, allowed in (
-            ("score", self.score, SCORE_MODES),
+            ("score", self.score, ("auto", *SCORE_MODES)),
             ("table", self.table, TABLE_MODES),
             ("box", self.box, BOX_MODES),
             ("ends", self.ends, ("auto", *ENDS_MODES)),
@@ -253,6 +273,13 @@ class Pipeline:
             box=args.box,
             ends=args.ends,
         )
+
+    def for_segmenter(self, segmenter: str) -> Pipeline:
+        """This pipeline with ``score="auto"`` replaced by :func:`auto_score` of
+        ``segmenter`` (a segmenter's ``name``: ``"gt"``, ``"builtin"``, ``"precomputed"``)."""
+        if self.score != "auto":
+            return self
+        return self.replace(score=auto_score(segmenter))
 
     def replace(self, **changes: str) -> Pipeline:
         """A copy with some options changed, e.g. ``Pipeline().replace(table="level")``."""

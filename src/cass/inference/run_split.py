@@ -23,7 +23,7 @@ from cass.datasets.model_points import ModelPointSource
 from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
 from cass.inference.estimator import UntrainedCategoryWarning
-from cass.inference.pipeline import PIPELINE_REVISION, Pipeline
+from cass.inference.pipeline import PIPELINE_REVISION, Pipeline, ProtocolWarning
 
 __all__ = ["infer_split", "result_name"]
 
@@ -104,9 +104,13 @@ def infer_split(
         segmenter: a frame segmenter (:func:`~cass.inference.segmenters.make_segmenter`).
         out_dir: where ``results/*.pkl``, ``overlays/*.png`` and ``summary.json`` go.
         pipeline: the steps after the network (default :class:`Pipeline()`; see
-            :meth:`~cass.inference.estimator.Estimator.predict`). ``refine``, ``shape``
-            and ``ends`` ``"auto"`` are recorded as what they stand for
-            (:meth:`~cass.inference.estimator.Estimator.resolve`).
+            :meth:`~cass.inference.estimator.Estimator.predict`). ``score="auto"`` ranks
+            a ``precomputed`` segmenter's detections by their own scores (the REAL275
+            protocol) and other segmenters' by the joint score
+            (:meth:`~cass.inference.pipeline.Pipeline.for_segmenter`); ``"joint"`` with
+            precomputed detections warns (:class:`~cass.inference.pipeline.ProtocolWarning`).
+            ``refine``, ``shape``, ``ends`` and ``score`` ``"auto"`` are recorded as what
+            they stand for (:meth:`~cass.inference.estimator.Estimator.resolve`).
         limit: the first ``limit`` frames only.
         overlays: write overlay images of the first ``overlays`` frames.
         restart: when ``out_dir`` holds results made with other settings (data, split,
@@ -123,6 +127,16 @@ def infer_split(
     from cass.inference.outputs import draw_overlay, nocs_result
     from cass.viz import write_rgb_png
 
+    seg_name = getattr(segmenter, "name", type(segmenter).__name__)
+    pipeline = (Pipeline() if pipeline is None else pipeline).for_segmenter(seg_name)
+    if seg_name == "precomputed" and pipeline.score == "joint":
+        warnings.warn(
+            "score 'joint': the precomputed Mask R-CNN detections are ranked by detection "
+            "score x pose confidence, not by the detector's score as the REAL275 protocol "
+            "ranks them (use score 'detection', or 'auto', for the protocol)",
+            ProtocolWarning,
+            stacklevel=2,
+        )
     pipeline = estimator.resolve(pipeline)  # a bad spec fails before any frame is read
     dataset = NocsDataset(root, split)
     if len(dataset) == 0:
@@ -132,7 +146,7 @@ def infer_split(
     settings = {
         "data": str(Path(root).resolve()),
         "split": split,
-        "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
+        "segmenter": seg_name,
         "segmenter_source": getattr(segmenter, "source", None),
         **pipeline.settings(),
         "pipeline": PIPELINE_REVISION,
@@ -187,7 +201,7 @@ def infer_split(
     summary = {
         "data": str(root),
         "split": split,
-        "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
+        "segmenter": seg_name,
         **pipeline.settings(),
         "checkpoint": estimator.source,
         "frames": n,
