@@ -346,3 +346,28 @@ def test_a_union_of_splits_trains_on_camera_and_real_together(tmp_path):
     assert inside(cloud / ins.s, ins.model.boxes, 1e-5).all()
     with pytest.raises(InputError, match=r"'\+' joins different NOCS splits"):
         NocsDataset(tmp_path, "camera_train+train")
+
+
+def test_training_validates_on_a_nocs_split_and_says_when_there_is_none(tmp_path):
+    from pathlib import Path
+
+    from cass.training.config import load_config
+    from cass.training.validate import make_validator
+
+    write_release(tmp_path, "nocs")
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    model_config = ModelConfig.preset("tiny").to_dict()
+
+    def validator(split):
+        cfg = load_config(
+            configs / "tiny.yaml", [f"data.root={tmp_path}", f"data.val_split={split}"]
+        )
+        return make_validator(cfg, model_config, torch.device("cpu"))
+
+    torch.manual_seed(0)
+    validate = validator("real_test")
+    assert validate is not None
+    scores = validate(CassNet(ModelConfig.preset("tiny")).eval(), 0)
+    assert "IoU25" in scores and 0.0 <= scores["IoU25"] <= 100.0
+    with pytest.warns(UserWarning, match=r"validation skipped: .*'val'.*data\.val_split"):
+        assert validator("val") is None  # "val" names no split of the NOCS data

@@ -130,15 +130,21 @@ def score(items, preds, **evaluator_options):
 def make_validator(cfg, model_config: dict, device: torch.device, batch_size: int = 16):
     """A ``(net, step) -> {metric: value}`` function over the config's val split.
 
-    Returns ``None`` when the data has no val split (validation is then skipped).
+    Returns ``None``, with a warning that says why, when the data has no such split
+    (validation is then skipped).
     """
-    from pathlib import Path
+    import warnings
 
+    from cass.datasets.reader import NocsDataset
+    from cass.errors import InputError
     from cass.training.distributed import DistInfo
     from cass.training.trainer import build_instances
 
     d = cfg.data
-    if not (Path(d.root) / d.val_split).is_dir():
+    try:
+        NocsDataset(d.root, d.val_split)  # a cass tree's split or a NOCS one (camera_val, ...)
+    except InputError as exc:
+        warnings.warn(f"validation skipped: {exc} (set data.val_split)", stacklevel=2)
         return None
     dataset = build_instances(cfg, model_config, d.val_split, None, DistInfo())
     n = len(dataset) if d.val_instances <= 0 else min(d.val_instances, len(dataset))
