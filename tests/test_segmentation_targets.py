@@ -99,7 +99,8 @@ def test_box_resize_equals_whole_map_resize(size):
     # masks: the reference resizes every instance's soft mask over the whole frame
     assignment = rng.integers(0, 4, (h, w))
     fg = np.where(rng.random((h, w)) < 0.4, 0.0, rng.random((h, w))).astype(np.float32)
-    inst = Instances(assignment, fg, np.zeros((4, 2), np.int64), np.array([2, 0, 3]), None, None)
+    keep = np.array([2, 0, 3])
+    inst = Instances(assignment, fg, np.zeros((4, 2), np.int64), keep, *[None] * 4)
     soft = np.stack([(assignment == k) * np.where(fg >= SOFT_FLOOR, fg, 0) for k in inst.keep])
     up = torch.nn.functional.interpolate(
         torch.from_numpy(soft.astype(np.float32))[None], size=size, mode="bilinear"
@@ -115,8 +116,11 @@ def test_postprocess_drops_small_and_handles_no_centres():
     heads = _perfect_heads(labels, np.array([1, 4]))
     inst = group_instances(*heads, PostConfig(nms_kernel=3, min_pixels=2))
     assert inst.class_ids.tolist() == [1]
+    np.testing.assert_allclose(inst.class_probs.sum(1), 1.0)  # every category's score
+    assert inst.class_probs.shape[0] == 1 and inst.class_probs[0].argmax() == 0
     empty = group_instances(heads[0], torch.zeros(10, 10), heads[2], PostConfig())
     assert len(empty.keep) == 0 and full_size_masks(empty, (20, 20)).shape == (0, 20, 20)
+    assert empty.class_probs.shape == (0, inst.class_probs.shape[1])
 
 
 @pytest.mark.parametrize("stride,size", [(4, (60, 80)), (2, (33, 45))])

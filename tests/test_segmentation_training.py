@@ -26,6 +26,7 @@ TINY = {
     "optim": {"lr": 0.01, "batch_size": 2, "warmup": 1},
     "schedule": {"iterations": 6, "log_every": 2, "checkpoint_every": 3},
     "data": {"eval_split": "val", "val_split": "val"},
+    "category": {"enabled": False},  # the category stage has its own tests
     "device": "cpu",
 }
 

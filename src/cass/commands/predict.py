@@ -49,7 +49,7 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _detections(spec: str, rgb, depth, device: str):
+def _detections(spec: str, rgb, depth, K, device: str):
     import pickle
 
     from cass.errors import InputError
@@ -65,7 +65,7 @@ def _detections(spec: str, rgb, depth, device: str):
         return detections_from_pickle(data, arg, depth.shape)
     if kind == "gt":
         raise InputError("--segmenter gt needs a dataset; use `cass infer` for that")
-    return make_segmenter(spec, device).segmenter(rgb, depth)
+    return make_segmenter(spec, device).segmenter(rgb, depth, K=K)
 
 
 def run(args) -> int:
@@ -88,7 +88,7 @@ def run(args) -> int:
     )
     kind = args.segmenter.partition(":")[0]  # precomputed detections: ranked by their scores
     pipeline = estimator.resolve(Pipeline.from_args(args).for_segmenter(kind))
-    detections = _detections(args.segmenter, rgb, depth, str(estimator.device))
+    detections = _detections(args.segmenter, rgb, depth, intr.K, str(estimator.device))
     objects = estimator.predict(
         rgb,
         depth,

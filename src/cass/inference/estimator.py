@@ -285,7 +285,10 @@ class Estimator:
         if detections is None:
             if segmenter is None:
                 raise InputError("predict: give detections or a segmenter")
-            detections = segmenter(rgb, depth)
+            if getattr(segmenter, "takes_intrinsics", False):  # names objects from 3D
+                detections = segmenter(rgb, depth, K=intr.K)
+            else:
+                detections = segmenter(rgb, depth)
         dets, items, masks = self._inputs(rgb, depth, intr.K, detections, seed)
         if not items:
             return []
@@ -302,6 +305,7 @@ class Estimator:
                 class_id=det.class_id,
                 score=float(det.score) * (confidence if score == "joint" else 1.0),
                 detection_score=float(det.score),
+                class_scores=det.class_scores,
                 pose_confidence=confidence,
                 R=R,
                 t=t_box,
@@ -399,7 +403,7 @@ class Estimator:
                     stacklevel=3,
                 )
                 continue
-            dets.append(Detection(det.class_id, det.score, mask, det.instance_id))
+            dets.append(Detection(det.class_id, det.score, mask, det.instance_id, det.class_scores))
             items.append(item)
             masks.append(mask)
         if untrained:

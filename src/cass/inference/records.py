@@ -36,12 +36,15 @@ class Detection:
         score: confidence in [0, 1].
         mask: ``(H, W)`` bool, the object's pixels.
         instance_id: the object's id where the source has one (ground truth), else -1.
+        class_scores: ``(C,)`` the segmenter's score of every category (class id ``k`` at
+            index ``k - 1``), where it gives them; ``class_id`` is their argmax.
     """
 
     class_id: int
     score: float
     mask: np.ndarray
     instance_id: int = -1
+    class_scores: np.ndarray | None = None
 
     @property
     def category(self) -> str:
@@ -75,6 +78,8 @@ class ObjectEstimate:
             :mod:`cass.inference.shape_fit`).
         scale: the scale ICP applied to ``size`` and ``recon`` (1 without refinement).
         detection_score: the segmenter's score.
+        class_scores: ``(C,)`` the segmenter's score of every category (index ``k - 1`` for
+            class id ``k``), where it gives them, else None.
         pose_confidence: the pose head's confidence in (0, 1] (1 for a model without one).
         rest: ``"standing"`` or ``"lying"`` when the rotation was set to rest exactly on the
             table plane found in the frame (:mod:`cass.inference.table`), else ``None``.
@@ -98,6 +103,7 @@ class ObjectEstimate:
     shape_fitted: bool = False
     scale: float = 1.0
     detection_score: float = 1.0
+    class_scores: np.ndarray | None = None
     pose_confidence: float = 1.0
     rest: str | None = None
     grown: bool = False
@@ -140,6 +146,9 @@ class ObjectEstimate:
             "class_id": int(self.class_id),
             "score": round(float(self.score), 6),
             "detection_score": round(float(self.detection_score), 6),
+            "class_scores": None
+            if self.class_scores is None
+            else {by_id(k + 1).name: round(float(v), 6) for k, v in enumerate(self.class_scores)},
             "pose_confidence": round(float(self.pose_confidence), 6),
             "rest": self.rest,
             "R": np.round(self.R, 7).tolist(),

@@ -169,7 +169,7 @@ class BuiltinFrameSegmenter:
         self.source = str(checkpoint)  # recorded with inference results
 
     def __call__(self, record) -> list[Detection]:
-        return self.segmenter(record.color, record.depth)
+        return self.segmenter(record.color, record.depth, K=record.intrinsics.K)
 
 
 def make_segmenter(spec: str, device: str = "cpu"):

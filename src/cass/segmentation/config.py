@@ -3,7 +3,8 @@
 ``load_segmenter_config(path, overrides)`` reads ``configs/segmenter.yaml`` (or the
 defaults) and applies ``section.key=value`` overrides (``optim.lr=1e-3``,
 ``model.widths=[16,32,48,64,96]``); unknown keys are errors naming the key. Sections:
-``model`` (:class:`~cass.segmentation.model.NetConfig`), ``input``
+``model`` (:class:`~cass.segmentation.model.NetConfig`), ``category``
+(:class:`~cass.segmentation.category_train.CategoryConfig`), ``input``
 (:class:`~cass.segmentation.inputs.InputConfig`), ``post``
 (:class:`~cass.segmentation.postprocess.PostConfig`), ``data``, ``loss``, ``optim``,
 ``schedule``.
@@ -18,6 +19,7 @@ from pathlib import Path
 import yaml
 
 from cass.errors import InputError
+from cass.segmentation.category_train import CategoryConfig
 from cass.segmentation.inputs import InputConfig
 from cass.segmentation.model import NetConfig
 from cass.segmentation.postprocess import PostConfig
@@ -114,6 +116,7 @@ class SegmenterConfig:
     loss: SegLossConfig = field(default_factory=SegLossConfig)
     optim: SegOptimConfig = field(default_factory=SegOptimConfig)
     schedule: SegScheduleConfig = field(default_factory=SegScheduleConfig)
+    category: CategoryConfig = field(default_factory=CategoryConfig)
     score_threshold: float = 0.3
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:N
@@ -127,6 +130,7 @@ _SECTIONS = {
     "loss": SegLossConfig,
     "optim": SegOptimConfig,
     "schedule": SegScheduleConfig,
+    "category": CategoryConfig,
 }
 
 

@@ -79,6 +79,9 @@ class Instances:
         keep: ``(M,)`` int64 indices into ``centers`` of the instances kept, by descending score.
         class_ids: ``(M,)`` int64 class ids (1..C).
         scores: ``(M,)`` float64 in [0, 1].
+        class_probs: ``(M, C)`` float64: each category's probability given foreground,
+            averaged over the instance's foreground pixels (rows sum to 1).
+        peaks: ``(M,)`` float64 heatmap peak of each instance's centre, clipped to [0, 1].
     """
 
     assignment: np.ndarray
@@ -87,6 +90,17 @@ class Instances:
     keep: np.ndarray
     class_ids: np.ndarray
     scores: np.ndarray
+    class_probs: np.ndarray
+    peaks: np.ndarray
+
+    def select(self, rows: np.ndarray) -> None:
+        """Keep only the kept instances ``rows`` (indices or a bool mask over ``keep``)."""
+        self.keep, self.class_ids, self.scores = (
+            self.keep[rows],
+            self.class_ids[rows],
+            self.scores[rows],
+        )
+        self.class_probs, self.peaks = self.class_probs[rows], self.peaks[rows]
 
 
 def find_centers(center: torch.Tensor, cfg: PostConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -127,9 +141,13 @@ def group_instances(
     fg_prob = 1.0 - prob[0]
     centers, peaks = find_centers(center.float(), cfg)
     none = np.zeros(0, np.int64)
+    n_cat = prob.shape[0] - 1
     if len(centers) == 0:
         assignment = np.full((h, w), -1, np.int64)
-        return Instances(assignment, fg_prob, centers, none, none, np.zeros(0))
+        empty = np.zeros(0)
+        return Instances(
+            assignment, fg_prob, centers, none, none, empty, np.zeros((0, n_cat)), empty
+        )
     off = offset.float().numpy()
     ty = np.arange(h, dtype=np.float32)[:, None] + off[0]
     tx = np.arange(w, dtype=np.float32)[None, :] + off[1]
@@ -144,10 +162,23 @@ def group_instances(
     class_ids = np.argmax(votes, axis=1)
     p_cls = prob[class_ids[ks], fg]  # probability of the instance's class at its pixels
     mean_p = np.bincount(ks, p_cls, minlength=len(centers)) / np.maximum(count, 1)
-    scores = np.clip(peaks, 0.0, 1.0).astype(np.float64) * mean_p
+    peaks = np.clip(peaks, 0.0, 1.0).astype(np.float64)
+    scores = peaks * mean_p
+    given_fg = prob[1:, fg] / np.maximum(fg_prob[fg], 1e-6)  # (C, n) sums to 1 per pixel
+    sums = np.stack([np.bincount(ks, g, minlength=len(centers)) for g in given_fg], 1)
+    class_probs = sums / np.maximum(count, 1)[:, None]
     keep = np.flatnonzero(count >= max(cfg.min_pixels, 1))
     keep = keep[np.argsort(-scores[keep], kind="stable")]
-    return Instances(assignment, fg_prob, centers, keep, class_ids[keep], scores[keep])
+    return Instances(
+        assignment,
+        fg_prob,
+        centers,
+        keep,
+        class_ids[keep],
+        scores[keep],
+        class_probs[keep],
+        peaks[keep],
+    )
 
 
 def bilinear_matrix(n_out: int, n_in: int) -> np.ndarray:

@@ -14,6 +14,7 @@ import torch
 
 from cass.errors import InputError
 from cass.inference.records import Detection
+from cass.segmentation.category_net import CategoryRescorer
 from cass.segmentation.export import read_segmenter
 from cass.segmentation.inputs import (
     InputConfig,
@@ -39,7 +40,12 @@ class BuiltinSegmenter:
         post: post-processing thresholds.
         score_threshold: detections scoring below it are dropped.
         device: where the network runs.
+        category: the category network that names and scores each detection from its
+            depth points (:class:`~cass.segmentation.category_net.CategoryRescorer`), or
+            None for the 2D network's classes and scores.
     """
+
+    takes_intrinsics = True  # Estimator.predict passes K to it
 
     def __init__(
         self,
@@ -48,6 +54,7 @@ class BuiltinSegmenter:
         post: PostConfig | None = None,
         score_threshold: float = DEFAULT_SCORE_THRESHOLD,
         device: str | torch.device = "cpu",
+        category: CategoryRescorer | None = None,
     ):
         if not 0.0 <= score_threshold <= 1.0:
             raise InputError(f"score_threshold={score_threshold}: expected a value in [0, 1]")
@@ -56,6 +63,7 @@ class BuiltinSegmenter:
         self.input_cfg = input_cfg
         self.post = post or PostConfig()
         self.score_threshold = float(score_threshold)
+        self.category = category.to(self.device) if category is not None else None
 
     @classmethod
     def from_checkpoint(
@@ -77,13 +85,14 @@ class BuiltinSegmenter:
             fuse_batchnorm(net)
             input_cfg = InputConfig.from_dict(data["input"])
             post = PostConfig.from_dict(data["post"])
-        except (RuntimeError, TypeError, InputError) as exc:
+            category = CategoryRescorer.from_dict(data["category"]) if "category" in data else None
+        except (RuntimeError, TypeError, KeyError, InputError) as exc:
             raise InputError(
                 f"segmenter checkpoint {path}: inconsistent contents ({exc})"
             ) from None
         if score_threshold is None:
             score_threshold = float(data.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
-        return cls(net, input_cfg, post, score_threshold, device)
+        return cls(net, input_cfg, post, score_threshold, device, category)
 
     @torch.inference_mode()
     def heads(self, rgb: np.ndarray, depth: np.ndarray) -> dict[str, torch.Tensor]:
@@ -96,29 +105,55 @@ class BuiltinSegmenter:
         out = self.net(x[None].to(self.device))
         return {k: v[0].float().cpu() for k, v in out.items()}
 
+    def _instances(self, rgb: np.ndarray, depth: np.ndarray):
+        out = self.heads(rgb, depth)
+        return group_instances(out["semantic"], out["center"][0], out["offset"], self.post)
+
+    def candidates(self, rgb: np.ndarray, depth: np.ndarray):
+        """Every instance the 2D network finds, whatever its score.
+
+        Returns:
+            :class:`~cass.segmentation.postprocess.Instances` (by descending 2D score) and
+            their ``(M, H, W)`` bool masks at the frame's size.
+        """
+        inst = self._instances(rgb, depth)
+        return inst, full_size_masks(inst, np.asarray(rgb).shape[:2])
+
     def __call__(
-        self, rgb: np.ndarray, depth: np.ndarray, score_threshold: float | None = None
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        K: np.ndarray | None = None,
+        score_threshold: float | None = None,
     ) -> list[Detection]:
         """Segment one frame.
 
         Args:
             rgb: ``(H, W, 3)`` uint8 RGB.
             depth: ``(H, W)`` float metres, 0 = missing.
+            K: ``(3, 3)`` intrinsics; with them, the category network (when the checkpoint
+                has one) names and scores each detection from its depth points.
             score_threshold: overrides :attr:`score_threshold` for this call.
 
         Returns:
-            :class:`~cass.inference.records.Detection` list (``mask (H, W)`` bool, disjoint),
-            by descending score.
+            :class:`~cass.inference.records.Detection` list (``mask (H, W)`` bool, disjoint,
+            ``class_scores (C,)``), by descending score.
         """
         thr = self.score_threshold if score_threshold is None else float(score_threshold)
-        out = self.heads(rgb, depth)
-        inst = group_instances(out["semantic"], out["center"][0], out["offset"], self.post)
-        sel = inst.scores >= thr
-        inst.keep, inst.class_ids = inst.keep[sel], inst.class_ids[sel]
-        inst.scores = inst.scores[sel]
-        masks = full_size_masks(inst, np.asarray(rgb).shape[:2])
+        size = np.asarray(rgb).shape[:2]
+        inst = self._instances(rgb, depth)
+        if self.category is not None and K is not None and len(inst.keep):
+            # the candidates' masks give their depth points; the masks of the detections
+            # kept are made again below, without the candidates dropped
+            inst.class_probs, inst.scores = self.category.rescore(
+                rgb, depth, K, full_size_masks(inst, size), inst
+            )
+            inst.class_ids = np.argmax(inst.class_probs, 1) + 1
+        order = np.argsort(-inst.scores, kind="stable")
+        inst.select(order[inst.scores[order] >= thr])
+        masks = full_size_masks(inst, size)
         return [
-            Detection(class_id=int(c), score=float(s), mask=m)
-            for c, s, m in zip(inst.class_ids, inst.scores, masks, strict=True)
+            Detection(int(c), float(s), m, class_scores=p.astype(np.float32))
+            for c, s, m, p in zip(inst.class_ids, inst.scores, masks, inst.class_probs, strict=True)
             if m.any()
         ]

@@ -1,7 +1,11 @@
 """The segmenter's training loop: AdamW, warm-up + cosine, atomic checkpoints, exact resume.
 
-A run folder holds ``checkpoint.pt`` (the full training state, written atomically every
-``schedule.checkpoint_every`` iterations), ``segmenter.pt`` (inference only, see
+Two stages: the 2D network (:mod:`cass.segmentation.model`), then, unless
+``category.enabled`` is false, the category network on its detections
+(:mod:`cass.segmentation.category_train`). A run folder holds ``checkpoint.pt`` (the 2D
+stage's full training state, written atomically every ``schedule.checkpoint_every``
+iterations), ``category_checkpoint.pt`` (the second stage's), ``segmenter.pt`` (inference
+only, both networks, see
 :mod:`cass.segmentation.export`), ``config.yaml``, ``scalars.csv``, ``loss.png`` and, after
 scoring, ``segmenter_eval.json`` / ``.md``. Resuming restores the weights, the optimiser,
 the schedule, every generator and the batch position, so a killed run ends with the
@@ -24,6 +28,9 @@ from cass.atomic import atomic_write_text
 from cass.categories import NAMES
 from cass.errors import InputError
 from cass.segmentation.cache import load_cache
+from cass.segmentation.category_net import CategoryRescorer
+from cass.segmentation.category_samples import load_category_samples
+from cass.segmentation.category_train import train_category
 from cass.segmentation.config import SegmenterConfig, segmenter_config_to_dict
 from cass.segmentation.data import SegBatches
 from cass.segmentation.export import TRAIN_KIND, export_segmenter
@@ -42,6 +49,8 @@ from cass.training.trainer import select_device
 __all__ = ["train_segmenter", "lr_factor", "score_run"]
 
 _FIXED = ("model", "input")  # sections a resumed run must share with its checkpoint
+CATEGORY_CHECKPOINT = "category_checkpoint.pt"  # the category stage's resumable state
+CATEGORY_KIND = "segmenter-category"
 
 
 def lr_factor(it: int, cfg: SegmenterConfig) -> float:
@@ -145,7 +154,8 @@ def train_segmenter(
         ckpt = load_checkpoint(latest, map_location=device)
         _check_resume(ckpt, cfg, latest)
         start = restore_run_state(ckpt, net, opt, sched, batches)
-        log.truncate(start)
+        if start < total:  # else the category stage truncates its own rows
+            log.truncate(start)
     atomic_write_text(
         out / "config.yaml", yaml.safe_dump(segmenter_config_to_dict(cfg), sort_keys=False)
     )
@@ -212,10 +222,13 @@ def train_segmenter(
         if step_hook is not None:
             step_hook(done, {k: float(v.detach()) for k, v in losses.items()})
     bar.close()
-    if start < total or not (out / "segmenter.pt").is_file():
-        export_segmenter(
-            out / "segmenter.pt", {"model": net.state_dict(), **_export_info(cfg, total)}
-        )
+    exported = out / "segmenter.pt"
+    payload = {"model": net.state_dict(), **_export_info(cfg, total)}
+    if start < total or not exported.is_file():
+        export_segmenter(exported, payload)
+    if cfg.category.enabled:
+        category = _category_stage(cfg, out, exported, device, resume, log, progress)
+        export_segmenter(exported, {**payload, "category": category.to_dict()})
     log.flush()
     log.plot_stage(1, out / "loss.png")
     return {
@@ -223,6 +236,57 @@ def train_segmenter(
         "last": last,
         "sec_per_it": (time.perf_counter() - t_all) / max(n_all, 1),
     }
+
+
+def _category_stage(
+    cfg: SegmenterConfig, out: Path, exported: Path, device, resume: bool, log, progress: bool
+) -> CategoryRescorer:
+    """Train (or resume) the category network on the exported 2D network's detections of
+    the train split (:mod:`cass.segmentation.category_train`)."""
+    from cass.segmentation.segmenter import BuiltinSegmenter
+
+    latest = out / CATEGORY_CHECKPOINT
+    checkpoint = None
+    if resume and latest.is_file():
+        checkpoint = load_checkpoint(latest, map_location=device)
+        if checkpoint.get("kind") != CATEGORY_KIND or checkpoint.get("config") != (
+            mine := segmenter_config_to_dict(cfg)["category"]
+        ):
+            theirs = checkpoint.get("config") or {}
+            diff = sorted(k for k in mine if theirs.get(k) != mine[k])
+            raise InputError(
+                f"checkpoint {latest} was made with other category settings ({diff}); "
+                "resume with the same config or use another --out"
+            )
+    first = cfg.schedule.iterations  # the stage's rows are logged at steps first + done
+    log.truncate(first + (int(checkpoint["iteration"]) if checkpoint else 0))
+    seg2d = BuiltinSegmenter.from_checkpoint(exported, device=device)  # as inference sees it
+    samples = load_category_samples(
+        seg2d,
+        cfg.data.root,
+        cfg.data.train_split,
+        cfg.category.sample_points,
+        cfg.data.cache_root or None,
+        progress=progress,
+    )
+
+    def save(state: dict) -> None:
+        config = segmenter_config_to_dict(cfg)["category"]
+        save_checkpoint(latest, {"kind": CATEGORY_KIND, **state, "config": config})
+        log.flush()
+
+    c = cfg.category
+    net = train_category(
+        samples,
+        c,
+        cfg.seed,
+        device,
+        checkpoint=checkpoint,
+        save=save,
+        log=lambda done, values: log.add(2, done, first + done, values),
+        progress=progress,
+    )
+    return CategoryRescorer(net.cpu(), c.prob_weight, c.peak_weight)
 
 
 def _validate(net: SegNet, cfg: SegmenterConfig, device) -> dict[str, float]:
