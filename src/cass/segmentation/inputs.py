@@ -14,6 +14,7 @@ import numpy as np
 
 from cass.datasets.item import RGB_MEAN, RGB_STD
 from cass.errors import InputError, check_known_keys
+from cass.inference.inputs import check_frame as check_rgbd
 
 __all__ = ["InputConfig", "resize_frame", "normalize_input", "input_size_for", "check_frame"]
 
@@ -53,15 +54,22 @@ class InputConfig:
 
 
 def check_frame(rgb, depth) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a frame: ``rgb (H, W, 3)`` uint8 and ``depth (H, W)`` metres (any float)."""
-    rgb, depth = np.asarray(rgb), np.asarray(depth)
-    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        raise InputError(f"rgb: expected an (H, W, 3) uint8 array, got {rgb.shape} {rgb.dtype}")
-    if depth.shape != rgb.shape[:2]:
-        raise InputError(f"depth: expected shape {rgb.shape[:2]} (as rgb), got {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.floating):
-        raise InputError(f"depth: expected float metres, got {depth.dtype}")
-    return rgb, depth.astype(np.float32, copy=False)
+    """Validate a frame: ``rgb (H, W, 3)`` uint8 and ``depth (H, W)`` float metres.
+
+    The checks of :func:`cass.inference.inputs.check_frame` (ranks, dtypes, equal sizes),
+    which also sets NaN, infinite and negative depth to 0 (missing) and refuses a depth map
+    with no valid value; and the depth must be float (integer depth is likely millimetres).
+
+    Returns:
+        ``(H, W, 3)`` uint8 and ``(H, W)`` float32 metres, 0 = missing.
+
+    Raises:
+        InputError: naming ``rgb`` or ``depth`` and what was expected.
+    """
+    dtype = np.asarray(depth).dtype
+    if np.issubdtype(dtype, np.number) and not np.issubdtype(dtype, np.floating):
+        raise InputError(f"depth: expected float metres, got {dtype}")
+    return check_rgbd(rgb, depth)
 
 
 def input_size_for(height: int, width: int, cfg: InputConfig) -> tuple[int, int]:

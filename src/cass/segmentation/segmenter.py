@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cass.categories import NAMES
 from cass.errors import InputError
 from cass.inference.records import Detection
 from cass.segmentation.export import read_segmenter
@@ -68,7 +69,8 @@ class BuiltinSegmenter:
         folded into the convolutions (:func:`~cass.segmentation.model.fuse_batchnorm`).
 
         Raises:
-            InputError: the file is missing, damaged or not a segmenter (named in the message).
+            InputError: the file is missing, damaged or not a segmenter, or its class ids are
+                not the NOCS ids of :data:`cass.categories.NAMES` (named in the message).
         """
         data = read_segmenter(path)
         try:
@@ -81,6 +83,12 @@ class BuiltinSegmenter:
             raise InputError(
                 f"segmenter checkpoint {path}: inconsistent contents ({exc})"
             ) from None
+        cats, n = list(data["categories"]), net.cfg.num_classes
+        if cats != list(NAMES[: len(cats)]) or len(cats) != n:  # ids would mislabel objects
+            raise InputError(
+                f"segmenter checkpoint {path}: its class ids 1..{n} stand for {cats}, but cass's "
+                f"class ids 1..{len(NAMES)} are {list(NAMES)}; expected the first {n} of those"
+            )
         if score_threshold is None:
             score_threshold = float(data.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
         return cls(net, input_cfg, post, score_threshold, device)
