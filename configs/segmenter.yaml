@@ -37,3 +37,14 @@ data:
   eval_split: test
   val_split: val
   val_limit: 50
+category:
+  enabled: true
+  width: 64
+  points: 256
+  sample_points: 512
+  iterations: 2000
+  batch_size: 64
+  lr: 1.0e-3
+  decay_at: 1400
+  prob_weight: 0.5
+  peak_weight: 0.0

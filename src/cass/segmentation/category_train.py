@@ -51,7 +51,7 @@ class CategoryConfig:
     weight_decay: float = 1e-5
     decay_at: int = 1400
     color_jitter: float = 0.3
-    prob_weight: float = 1.0
+    prob_weight: float = 0.5
     peak_weight: float = 0.0
     checkpoint_every: int = 250
     log_every: int = 50

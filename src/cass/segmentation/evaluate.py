@@ -56,7 +56,10 @@ def evaluate_segmenter(
     for i in tqdm(range(n), desc=f"score {split}", unit="frame", disable=not progress):
         rec = ds[i]
         t0 = time.perf_counter()
-        dets = segmenter(rec.color, rec.depth, score_threshold=ranking)
+        if getattr(segmenter, "takes_intrinsics", False):  # names objects from 3D
+            dets = segmenter(rec.color, rec.depth, K=rec.intrinsics.K, score_threshold=ranking)
+        else:
+            dets = segmenter(rec.color, rec.depth, score_threshold=ranking)
         times.append(time.perf_counter() - t0)
         h, w = rec.mask.shape
         ev.process(
