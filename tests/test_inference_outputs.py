@@ -187,6 +187,13 @@ def test_detections_json_is_serialisable_and_round_trips(tmp_path):
     assert data["image_size"] == {"width": W, "height": H}
     assert data["intrinsics"]["fx"] == CAM.fx and data["ids"] == [0, 1]
     assert [o["category"] for o in data["objects"]] == ["mug", "camera"]
+    assert data["objects"][0]["class_scores"] is None  # a segmenter without them (ground truth)
+    objs[1].class_scores = np.array([0.1, 0.0, 0.6, 0.1, 0.1, 0.1], np.float32)
+    data = detections_json(objs, intrinsics=CAM, image_size=(H, W), extra=extra)
+    scores = data["objects"][1]["class_scores"]
+    assert list(scores) == ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    assert scores["camera"] == pytest.approx(0.6) and scores["bowl"] == 0.0
+    text = json.dumps(data)
     path = write_json(tmp_path / "det.json", data)
     assert json.loads(path.read_text()) == json.loads(text)
     assert path.read_text().startswith('{\n  "image_size"')  # indent 2
