@@ -150,10 +150,18 @@ class DensePoseHead(nn.Module):
     of 1x1 convolutions (as :class:`PoseHead`'s) give one prediction per class and the
     row's class selects its own.
 
+    The forward computes only what that needs (the same values, up to float rounding, as
+    running each branch on the concatenation): each branch's first layer splits into
+    ``W_point [point, pixel, border] + W_global features + b``, and the global part is
+    computed once per row ``(B, H)`` and broadcast over the S points rather than once per
+    point (the global features are 768 of the 1088 inputs of the bundled model's votes);
+    the last layer computes only the rows of the row's class. The parameters and their
+    names are those of the plain branches, so checkpoints load as before.
+
     Args:
         in_dim: F, the global feature width (``ModelConfig.feature_dims``).
         point_dim: C, the per-point feature width.
-        hidden: hidden widths of each branch.
+        hidden: hidden widths of each branch (at least one).
         num_classes: K; class ids are ``1..K``.
         rotation: ``"quaternion"`` or ``"6d"``.
         pixel_dim: D, the per-pixel colour feature width (0: none).
@@ -180,6 +188,8 @@ class DensePoseHead(nn.Module):
             raise InputError(
                 f"DensePoseHead rotation: expected one of {list(ROTATIONS)}, got {rotation!r}"
             )
+        if not hidden:
+            raise InputError("DensePoseHead hidden: expected at least one hidden width, got none")
         self.in_dim, self.point_dim, self.pixel_dim = int(in_dim), int(point_dim), int(pixel_dim)
         self.border_dim = int(border_dim)
         self.num_classes = int(num_classes)
@@ -228,7 +238,7 @@ class DensePoseHead(nn.Module):
             )
         _check_class_id(class_id, B, self.num_classes)
         S = point_features.shape[2]
-        parts = [point_features, features.unsqueeze(2).expand(-1, -1, S)]
+        parts = [point_features]  # the per-point inputs, without the global features
         for name, width, extra in (
             ("pixel", self.pixel_dim, pixel_features),
             ("border", self.border_dim, border_features),
@@ -242,15 +252,51 @@ class DensePoseHead(nn.Module):
                     f"({name}_dim {width}), got {got}"
                 )
             parts.append(extra)
-        x = torch.cat(parts, dim=1)
-        rows = torch.arange(B, device=features.device)
+        x = parts[0] if len(parts) == 1 else torch.cat(parts, dim=1)
         k = class_id - 1
 
-        def per_class(branch: nn.Module) -> Tensor:  # (B, S, width)
-            out = branch(x).view(B, self.num_classes, -1, S)[rows, k]
-            return out.transpose(1, 2)
+        def per_class(branch: nn.Sequential) -> Tensor:  # (B, S, width)
+            h = branch[1:-1](_first_layer(branch[0], x, features, self.point_dim))
+            return _class_rows(branch[-1], h, k, self.num_classes)
 
         R = _to_matrix(per_class(self.rotation), self.representation)
         offset = per_class(self.translation)
         confidence = torch.sigmoid(per_class(self.confidence).squeeze(2))
         return DenseOutput(R, offset, confidence)
+
+
+def _first_layer(conv: nn.Conv1d, points: Tensor, features: Tensor, point_dim: int) -> Tensor:
+    """A dense branch's first 1x1 convolution on ``[point, features, rest]`` per point,
+    with the global ``features``' term computed once per row.
+
+    Args:
+        conv: the layer, ``C + F + R`` input channels in that order, H outputs.
+        points: ``(B, C + R, S)`` the per-point inputs (point features, then the rest).
+        features: ``(B, F)`` the global features, the same for every point of a row.
+        point_dim: C.
+
+    Returns:
+        ``(B, H, S)``, before the ReLU.
+    """
+    W = conv.weight[:, :, 0]  # (H, C + F + R)
+    C, F = point_dim, features.shape[1]
+    W_point = torch.cat([W[:, :C], W[:, C + F :]], dim=1)  # (H, C + R)
+    shift = torch.addmm(conv.bias, features, W[:, C : C + F].T)  # (B, H)
+    return torch.baddbmm(shift.unsqueeze(2), W_point.expand(points.shape[0], -1, -1), points)
+
+
+def _class_rows(conv: nn.Conv1d, h: Tensor, k: Tensor, num_classes: int) -> Tensor:
+    """A branch's last 1x1 convolution, only the output rows of each row's class.
+
+    Args:
+        conv: the layer, ``K * w`` outputs (class-major) from H inputs.
+        h: ``(B, H, S)`` its input.
+        k: ``(B,)`` long class indices in ``0..K-1``.
+        num_classes: K.
+
+    Returns:
+        ``(B, S, w)`` the class's w outputs at each point.
+    """
+    W = conv.weight.view(num_classes, -1, conv.in_channels)[k]  # (B, w, H)
+    b = conv.bias.view(num_classes, -1)[k]  # (B, w)
+    return torch.baddbmm(b.unsqueeze(1), h.transpose(1, 2), W.transpose(1, 2))
