@@ -74,7 +74,8 @@ class PhotometricCNN(nn.Module):
         in_channels: input channels (3 for RGB).
 
     Shapes:
-        ``forward(rgb)``: ``(B, 3, H, W)`` -> ``(B, C, H, W)``.
+        ``forward(rgb)``: ``(B, 3, H, W)`` -> ``(B, C, H, W)``;
+        ``at_pixels(rgb, choose)``: ``(B, 3, H, W)``, ``(B, P)`` long -> ``(B, C, P)``.
     """
 
     def __init__(self, out_channels: int, widths: Sequence[int], in_channels: int = 3) -> None:
@@ -103,6 +104,36 @@ class PhotometricCNN(nn.Module):
         Returns:
             ``(B, C, H, W)`` features.
         """
+        y, skip = self._below_finest(rgb)
+        y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+        return self.head(self.up[-1](torch.cat([y, skip], dim=1)))
+
+    def at_pixels(self, rgb: Tensor, choose: Tensor) -> Tensor:
+        """The features of chosen pixels: ``gather_pixels(self(rgb), choose)``.
+
+        In eval mode the finest level's layers (the last decoder block and the head, both
+        per pixel with BatchNorm's fixed statistics) and the upsampling into it run on the
+        chosen pixels alone, not on all ``H * W`` (the same values up to float rounding; a
+        training BatchNorm needs every pixel's statistics, so training runs them all).
+
+        Args:
+            rgb: ``(B, 3, H, W)`` normalised colour crops.
+            choose: ``(B, P)`` long flat pixel indices (``row * W + col``).
+
+        Returns:
+            ``(B, C, P)`` features.
+        """
+        if self.training:
+            return gather_pixels(self(rgb), choose)
+        y, skip = self._below_finest(rgb)
+        skip = gather_pixels(skip, choose)  # checks choose
+        up = _bilinear_at(y, rgb.shape[-2:], choose)
+        x = torch.cat([up, skip], dim=1).unsqueeze(3)  # (B, w1 + w0, P, 1)
+        return self.head(self.up[-1](x)).squeeze(3)
+
+    def _below_finest(self, rgb: Tensor) -> tuple[Tensor, Tensor]:
+        """The encoder and all but the last decoder block: ``(B, w1, h, w)`` features at
+        1/2 resolution and the ``(B, w0, H, W)`` full-resolution skip."""
         if rgb.ndim != 4 or rgb.shape[1] != self.in_channels:
             raise InputError(
                 f"PhotometricCNN: expected rgb of shape (B, {self.in_channels}, H, W), got "
@@ -112,11 +143,45 @@ class PhotometricCNN(nn.Module):
         for block in self.down:
             skips.append(block(skips[-1]))
         y = skips.pop()
-        for block in self.up:
+        for block in self.up[:-1]:
             skip = skips.pop()
             y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
             y = block(torch.cat([y, skip], dim=1))
-        return self.head(y)
+        return y, skips.pop()
+
+
+def _bilinear_at(y: Tensor, size: tuple[int, int], choose: Tensor) -> Tensor:
+    """``F.interpolate(y, size, mode="bilinear", align_corners=False)`` at chosen pixels.
+
+    Args:
+        y: ``(B, C, h, w)`` feature maps.
+        size: ``(H, W)``, the upsampled size.
+        choose: ``(B, P)`` long flat indices into the ``H * W`` upsampled pixels.
+
+    Returns:
+        ``(B, C, P)`` the upsampled features at those pixels.
+    """
+    (h, w), (H, W) = y.shape[-2:], size
+    acc = torch.promote_types(y.dtype, torch.float32)  # the kernel's accumulation type
+
+    def source(dst: Tensor, n_in: int, n_out: int) -> tuple[Tensor, Tensor, Tensor]:
+        # PyTorch's source index for align_corners=False
+        real = ((dst.to(acc) + 0.5) * (n_in / n_out) - 0.5).clamp_min(0.0)
+        low = real.long()
+        high = low + (low < n_in - 1).long()
+        return low, high, (real - low).to(y.dtype).unsqueeze(1)
+
+    y0, y1, wy = source(choose // W, h, H)
+    x0, x1, wx = source(choose % W, w, W)
+    flat = y.reshape(*y.shape[:2], h * w)
+
+    def at(row: Tensor, col: Tensor) -> Tensor:
+        index = (row * w + col).unsqueeze(1).expand(-1, y.shape[1], -1)
+        return torch.gather(flat, 2, index)
+
+    top = (1 - wx) * at(y0, x0) + wx * at(y0, x1)
+    bottom = (1 - wx) * at(y1, x0) + wx * at(y1, x1)
+    return (1 - wy) * top + wy * bottom
 
 
 class PhotometricFeature(nn.Module):
@@ -161,5 +226,5 @@ class PhotometricFeature(nn.Module):
         Returns:
             ``(B, N)`` F_pho and ``(B, C, P)`` the CNN's features at the chosen pixels.
         """
-        pixels = gather_pixels(self.cnn(rgb), choose)
+        pixels = self.cnn.at_pixels(rgb, choose)
         return self.proj(pixels.mean(dim=2)), pixels

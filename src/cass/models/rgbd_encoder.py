@@ -16,7 +16,7 @@ import torch
 from torch import Tensor, nn
 
 from cass.errors import InputError
-from cass.models.photometric import PhotometricCNN, gather_pixels
+from cass.models.photometric import PhotometricCNN
 from cass.models.pointnet import point_mlp, pool_points
 from cass.models.vae import Latent, LatentHead
 
@@ -93,7 +93,7 @@ class RGBDEncoder(nn.Module):
                 f"{tuple(points.shape)} and {tuple(choose.shape)}"
             )
         centred = points - points.mean(dim=1, keepdim=True)
-        colour = self.colour(gather_pixels(self.cnn(rgb), choose))
+        colour = self.colour(self.cnn.at_pixels(rgb, choose))
         geometry = self.geometry(centred.transpose(1, 2))
         fused = self.fusion(torch.cat([geometry, colour], dim=1))
         return self.head(pool_points(fused, self.pool))
