@@ -104,17 +104,25 @@ class PhotometricCNN(nn.Module):
         Returns:
             ``(B, C, H, W)`` features.
         """
-        y, skip = self._below_finest(rgb)
-        y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
-        return self.head(self.up[-1](torch.cat([y, skip], dim=1)))
+        skips = self._encode(rgb)
+        y = skips.pop()
+        for block in self.up:
+            skip = skips.pop()
+            y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            y = block(torch.cat([y, skip], dim=1))
+        return self.head(y)
 
     def at_pixels(self, rgb: Tensor, choose: Tensor) -> Tensor:
         """The features of chosen pixels: ``gather_pixels(self(rgb), choose)``.
 
-        In eval mode the finest level's layers (the last decoder block and the head, both
-        per pixel with BatchNorm's fixed statistics) and the upsampling into it run on the
-        chosen pixels alone, not on all ``H * W`` (the same values up to float rounding; a
-        training BatchNorm needs every pixel's statistics, so training runs them all).
+        In eval mode (the same values up to float rounding) this computes less: the
+        finest level's layers (the last decoder block and the head, both per pixel once
+        BatchNorm uses its running statistics) and the upsampling into it run on the
+        chosen pixels alone, not on all ``H * W``; each coarser decoder block applies its
+        1x1 convolution's upsampled-input part before the upsampling (see
+        :func:`_up_block_commuted`); and the maps are channels-last (mkldnn's layout,
+        which also spares the upsampling its layout copies on CPU). In training mode
+        (BatchNorm statistics over every pixel) it is the full :meth:`forward`, gathered.
 
         Args:
             rgb: ``(B, 3, H, W)`` normalised colour crops.
@@ -125,15 +133,17 @@ class PhotometricCNN(nn.Module):
         """
         if self.training:
             return gather_pixels(self(rgb), choose)
-        y, skip = self._below_finest(rgb)
-        skip = gather_pixels(skip, choose)  # checks choose
+        skips = self._encode(rgb.contiguous(memory_format=torch.channels_last))
+        y = skips.pop()
+        for block in self.up[:-1]:
+            y = _up_block_commuted(block, y, skips.pop())
+        skip = gather_pixels(skips.pop(), choose)  # checks choose
         up = _bilinear_at(y, rgb.shape[-2:], choose)
         x = torch.cat([up, skip], dim=1).unsqueeze(3)  # (B, w1 + w0, P, 1)
         return self.head(self.up[-1](x)).squeeze(3)
 
-    def _below_finest(self, rgb: Tensor) -> tuple[Tensor, Tensor]:
-        """The encoder and all but the last decoder block: ``(B, w1, h, w)`` features at
-        1/2 resolution and the ``(B, w0, H, W)`` full-resolution skip."""
+    def _encode(self, rgb: Tensor) -> list[Tensor]:
+        """The encoder's maps, full resolution first: ``(B, w_i, H / 2^i, W / 2^i)``."""
         if rgb.ndim != 4 or rgb.shape[1] != self.in_channels:
             raise InputError(
                 f"PhotometricCNN: expected rgb of shape (B, {self.in_channels}, H, W), got "
@@ -142,12 +152,30 @@ class PhotometricCNN(nn.Module):
         skips = [self.stem(rgb)]
         for block in self.down:
             skips.append(block(skips[-1]))
-        y = skips.pop()
-        for block in self.up[:-1]:
-            skip = skips.pop()
-            y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
-            y = block(torch.cat([y, skip], dim=1))
-        return y, skips.pop()
+        return skips
+
+
+def _up_block_commuted(block: nn.Sequential, y: Tensor, skip: Tensor) -> Tensor:
+    """A decoder block ``block(cat[upsample(y), skip])`` with its 1x1 convolution's ``y``
+    columns applied before the upsampling.
+
+    Both are linear, one across channels and one across pixels, so they commute: the
+    ``y`` part is computed at the coarse resolution, the upsampling carries the block's
+    output channels instead of ``y``'s, and no concatenated map is built.
+
+    Args:
+        block: 1x1 convolution (no bias) on ``C_y + C_s`` channels, BatchNorm, ReLU.
+        y: ``(B, C_y, h, w)`` the coarser level's features.
+        skip: ``(B, C_s, H, W)`` this level's encoder features.
+
+    Returns:
+        ``(B, C_out, H, W)``.
+    """
+    conv, norm, relu = block
+    c = y.shape[1]
+    z = F.conv2d(y, conv.weight[:, :c])
+    z = F.interpolate(z, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+    return relu(norm(z.add_(F.conv2d(skip, conv.weight[:, c:]))))
 
 
 def _bilinear_at(y: Tensor, size: tuple[int, int], choose: Tensor) -> Tensor:
