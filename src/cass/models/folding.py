@@ -58,8 +58,9 @@ class _Fold(nn.Module):
 
     def forward(self, code: Tensor, points: Tensor) -> Tensor:
         # code (B, N); points (B or 1, M, 3) -> (B, M, 3)
-        h = torch.relu(self.code_in(code).unsqueeze(1) + self.point_in(points))
-        return self.out(torch.relu(self.hidden(h)))
+        # in-place ReLUs: neither the sum's nor the linear layer's backward needs its output
+        h = (self.code_in(code).unsqueeze(1) + self.point_in(points)).relu_()
+        return self.out(self.hidden(h).relu_())
 
 
 class FoldingDecoder(nn.Module):
