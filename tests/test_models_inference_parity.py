@@ -8,12 +8,14 @@ within 1e-10) where the shortcut also trains. On the bundled model (its weights 
 architecture with random ones) and on the tiny preset.
 """
 
+from contextlib import contextmanager
 from unittest import mock
 
 import pytest
 import torch
 import torch.nn.functional as F
 
+from cass.errors import InputError
 from cass.models import (
     CassNet,
     DensePoseHead,
@@ -90,21 +92,14 @@ def naive_at_pixels(cnn: PhotometricCNN, rgb, choose):
     return gather_pixels(naive_cnn(cnn, rgb), choose)
 
 
-def _naive(net: CassNet):
-    """``net`` computing as before the shortcuts (a context manager)."""
-    head = mock.patch.object(DensePoseHead, "forward", naive_dense_head)
-    cnn = mock.patch.object(PhotometricCNN, "at_pixels", naive_at_pixels)
-
-    class Both:
-        def __enter__(self):
-            head.start()
-            cnn.start()
-
-        def __exit__(self, *exc):
-            cnn.stop()
-            head.stop()
-
-    return Both()
+@contextmanager
+def _naive():
+    """Every network computing as before the shortcuts, within the ``with`` block."""
+    with (
+        mock.patch.object(DensePoseHead, "forward", naive_dense_head),
+        mock.patch.object(PhotometricCNN, "at_pixels", naive_at_pixels),
+    ):
+        yield
 
 
 def _close(new, old, what, atol=ATOL):
@@ -121,7 +116,7 @@ def _close_grad(new, old, what):
 def _check_predict(net: CassNet, B: int, crop: int, seed: int = 0):
     batch = example_batch(net.cfg, B, 0, crop, seed=seed)
     new = net.predict(batch)
-    with _naive(net):
+    with _naive():
         old = net.predict(batch)
     assert new.keys() == old.keys()
     for key in new:
@@ -130,7 +125,7 @@ def _check_predict(net: CassNet, B: int, crop: int, seed: int = 0):
         with torch.no_grad():
             rgbd = net.rgbd_encoder(batch["rgb"], batch["choose"], batch["points"])
             votes = net._pose(batch, rgbd).votes
-            with _naive(net):
+            with _naive():
                 naive = net._pose(batch, rgbd).votes
         for name, a, b in zip(DenseOutput._fields, votes, naive, strict=True):
             _close(a, b, f"vote {name}")
@@ -217,3 +212,11 @@ def test_cnn_at_pixels_matches_gathering_the_full_map(size, B):
             _close_grad(a, b, f"gradient {i} (training {training})")
         cnn.float()
     _close(cnn(rgb), naive_cnn(cnn, rgb), "forward")
+
+
+def test_cnn_at_pixels_rejects_bad_inputs_in_eval_mode_too():
+    cnn = PhotometricCNN(8, (4, 6)).eval()
+    with pytest.raises(InputError, match=r"rgb of shape \(B, 3, H, W\)"):
+        cnn.at_pixels(torch.randn(3, 16, 16), torch.zeros(1, 5, dtype=torch.long))
+    with pytest.raises(InputError, match=r"pixel indices must lie in \[0, 256\)"):
+        cnn.at_pixels(torch.randn(1, 3, 16, 16), torch.tensor([[0, 256]]))

@@ -133,7 +133,7 @@ class PhotometricCNN(nn.Module):
         """
         if self.training:
             return gather_pixels(self(rgb), choose)
-        skips = self._encode(rgb.contiguous(memory_format=torch.channels_last))
+        skips = self._encode(rgb, torch.channels_last)
         y = skips.pop()
         for block in self.up[:-1]:
             y = _up_block_commuted(block, y, skips.pop())
@@ -142,13 +142,18 @@ class PhotometricCNN(nn.Module):
         x = torch.cat([up, skip], dim=1).unsqueeze(3)  # (B, w1 + w0, P, 1)
         return self.head(self.up[-1](x)).squeeze(3)
 
-    def _encode(self, rgb: Tensor) -> list[Tensor]:
-        """The encoder's maps, full resolution first: ``(B, w_i, H / 2^i, W / 2^i)``."""
+    def _encode(
+        self, rgb: Tensor, layout: torch.memory_format = torch.preserve_format
+    ) -> list[Tensor]:
+        """The encoder's maps, full resolution first: ``(B, w_i, H / 2^i, W / 2^i)``, in
+        memory ``layout``."""
         if rgb.ndim != 4 or rgb.shape[1] != self.in_channels:
             raise InputError(
                 f"PhotometricCNN: expected rgb of shape (B, {self.in_channels}, H, W), got "
                 f"{tuple(rgb.shape)}"
             )
+        if layout is not torch.preserve_format:
+            rgb = rgb.contiguous(memory_format=layout)
         skips = [self.stem(rgb)]
         for block in self.down:
             skips.append(block(skips[-1]))
