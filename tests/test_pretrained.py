@@ -34,6 +34,30 @@ def test_bundled_segmenter_finds_the_objects(frame):
         ious = [(gt.mask & d.mask).sum() / (gt.mask | d.mask).sum() for d in dets]
         best.append(max(ious))
     assert max(best) > 0.7  # the largest objects at least are segmented well
+    for d in dets:  # named by the category network, every category scored
+        np.testing.assert_allclose(d.class_scores.sum(), 1.0, rtol=1e-5)
+        assert d.class_id == int(np.argmax(d.class_scores)) + 1
+
+
+def test_bundled_segmenter_is_what_the_documented_command_trains():
+    from pathlib import Path
+
+    from cass.segmentation.config import load_segmenter_config, segmenter_config_to_dict
+    from cass.segmentation.export import read_segmenter
+
+    cfg = segmenter_config_to_dict(
+        load_segmenter_config(Path(__file__).parents[1] / "configs" / "segmenter.yaml")
+    )
+    shipped = read_segmenter(segmenter_path())
+    for section in ("input", "post"):
+        assert shipped[section] == cfg[section], section
+    assert shipped["net"] == cfg["model"] and shipped["iterations"] == cfg["schedule"]["iterations"]
+    assert shipped["score_threshold"] == cfg["score_threshold"]
+    category = shipped["category"]
+    assert category["net"]["width"] == cfg["category"]["width"]
+    assert category["net"]["points"] == cfg["category"]["points"]
+    assert category["prob_weight"] == cfg["category"]["prob_weight"]
+    assert category["peak_weight"] == cfg["category"]["peak_weight"]
 
 
 def test_bundled_model_estimates_plausible_poses(frame):

@@ -139,6 +139,10 @@ def test_confusion_counts_misses_and_false_positives_at_the_threshold():
     c = ev.evaluate(score_threshold=0.1)["confusion"]
     assert c["classes"] == ["bowl", "camera", "can", "laptop", "mug"]
     assert c["counts"][1] == [0, 0, 0, 1, 0, 0]
+    # a frame without ground truth (an empty table): its detections are false positives
+    ev.process(np.array([CAN]), np.array([0.9]), box(0, 4, 0, 4, s)[None], [], np.zeros((0, *s)))
+    c = ev.evaluate(score_threshold=0.3)["confusion"]
+    assert c["false_positives"]["can"] == 2
 
 
 def test_recall_by_visible_pixels_and_the_aims():

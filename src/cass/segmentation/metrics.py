@@ -201,7 +201,7 @@ class MaskAPEvaluator:
                 "classes": pred_classes,
                 "scores": pred_scores,
                 "gt": gt_classes,
-                "area": gt_masks.reshape(G, -1).sum(1),
+                "area": gt_masks.sum(axis=(1, 2)),
                 "ious": ious,
                 "aware": greedy_match(pred_classes, pred_scores, ious, gt_classes, self.thresholds),
                 "agnostic": greedy_match(zeros_d, pred_scores, ious, zeros_g, self.thresholds),
