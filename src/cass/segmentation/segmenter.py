@@ -150,16 +150,17 @@ class BuiltinSegmenter:
         thr = self.score_threshold if score_threshold is None else float(score_threshold)
         size = np.asarray(rgb).shape[:2]
         inst = self._instances(rgb, depth)
+        masks = None
         if self.category is not None and K is not None and len(inst.keep):
-            # the candidates' masks give their depth points; the masks of the detections
-            # kept are made again below, without the candidates dropped
-            inst.class_probs, inst.scores = self.category.rescore(
-                rgb, depth, K, full_size_masks(inst, size), inst
-            )
+            # every candidate's mask gives its depth points; a candidate the category
+            # network drops keeps its pixels out of its neighbours' masks
+            masks = full_size_masks(inst, size)
+            inst.class_probs, inst.scores = self.category.rescore(rgb, depth, K, masks, inst)
             inst.class_ids = np.argmax(inst.class_probs, 1) + 1
         order = np.argsort(-inst.scores, kind="stable")
-        inst.select(order[inst.scores[order] >= thr])
-        masks = full_size_masks(inst, size)
+        rows = order[inst.scores[order] >= thr]
+        inst.select(rows)
+        masks = full_size_masks(inst, size) if masks is None else masks[rows]
         return [
             Detection(int(c), float(s), m, class_scores=p.astype(np.float32))
             for c, s, m, p in zip(inst.class_ids, inst.scores, masks, inst.class_probs, strict=True)
