@@ -59,8 +59,9 @@ __all__ = [
 # model.vote_radius, which changes a checkpoint's output without changing its file;
 # 7: a lying mug's end is also chosen by the room the depth leaves, table.free_space;
 # 8: shape="auto" fits cameras' and laptops' codes and poses to their depth, shape_fit;
-# 9: ends="auto" asks the end network which end lying bottles, cans and mugs lie on).
-PIPELINE_REVISION = 9
+# 9: ends="auto" asks the end network which end lying bottles, cans and mugs lie on;
+# 10: the builtin segmenter names and scores objects with its category network).
+PIPELINE_REVISION = 10
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (
