@@ -131,17 +131,18 @@ class BuiltinSegmenter:
         self,
         rgb: np.ndarray,
         depth: np.ndarray,
-        K: np.ndarray | None = None,
         score_threshold: float | None = None,
+        *,
+        K: np.ndarray | None = None,
     ) -> list[Detection]:
         """Segment one frame.
 
         Args:
             rgb: ``(H, W, 3)`` uint8 RGB.
             depth: ``(H, W)`` float metres, 0 = missing.
+            score_threshold: overrides :attr:`score_threshold` for this call.
             K: ``(3, 3)`` intrinsics; with them, the category network (when the checkpoint
                 has one) names and scores each detection from its depth points.
-            score_threshold: overrides :attr:`score_threshold` for this call.
 
         Returns:
             :class:`~cass.inference.records.Detection` list (``mask (H, W)`` bool, disjoint,
