@@ -165,18 +165,19 @@ def test_samples_are_labelled_by_the_ground_truth_they_overlap(frames):
     labels = [r[2] for r in rows]
     assert labels == [*frames[0].class_ids.tolist(), 0]  # the table patch is no object
     assert all(r[0].shape == (32, 3) and r[1].dtype == np.uint8 for r in rows)
-    # a real (untrained) 2D network: whatever it finds is labelled, with its probabilities
-    net = SegNet(NetConfig(widths=(4, 8, 8, 8, 8), decoder=(8, 8, 8, 8), head=8))
-    from cass.segmentation.inputs import InputConfig
 
-    seg2d = BuiltinSegmenter(net, InputConfig(width=160, height=120))
-    try:
-        s = collect_category_samples(seg2d, frames, n_points=16)
-    except InputError as exc:
-        assert "found no objects" in str(exc)
-    else:
-        assert s.points.shape[1:] == (16, 3) and s.class_probs.shape[1] == 6
-        np.testing.assert_allclose(s.class_probs.sum(1), 1.0, rtol=1e-5)
+    # the whole split: every frame's candidates, with the 2D probabilities and frame index
+    class PerFrame(GtCandidates):
+        def candidates(self, rgb, depth):
+            self.record = next(r for r in frames if np.array_equal(r.color, rgb))
+            return super().candidates(rgb, depth)
+
+    s = collect_category_samples(PerFrame(), frames, n_points=16)
+    n = [len(r.class_ids) for r in frames]
+    assert s.label.tolist() == [*frames[0].class_ids, 0, *frames[1].class_ids, 0]
+    assert s.frame.tolist() == [0] * (n[0] + 1) + [1] * (n[1] + 1)
+    assert s.points.shape == (sum(n) + 2, 16, 3) and s.class_probs.shape == (sum(n) + 2, 6)
+    np.testing.assert_allclose(s.class_probs.sum(1), 1.0, rtol=1e-5)
 
 
 def test_segmenter_with_a_category_network_names_from_depth(frames, tmp_path):
