@@ -22,6 +22,7 @@ COMMANDS = (
     "shapes",
     "show",
     "evaluate",
+    "export",
     "train",
     "train_segmenter",
     "train_ends",

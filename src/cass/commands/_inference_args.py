@@ -25,16 +25,68 @@ def add_model_arguments(p, segmenter_default: str, segmenter_help: str) -> None:
     )
     p.add_argument("--segmenter", default=segmenter_default, metavar="SPEC", help=segmenter_help)
     add_end_network_argument(p)
+    add_votes_argument(p)
     add_pipeline_arguments(p)
+    add_runtime_arguments(p)
+
+
+def add_votes_argument(p) -> None:
+    p.add_argument(
+        "--votes",
+        type=int,
+        metavar="N",
+        help="the dense pose head votes at N of each object's observed points, fewer is "
+        "faster (default: the measured choice, docs/results.md; 0: every point)",
+    )
+
+
+def add_runtime_arguments(p) -> None:
+    """``--device``, ``--threads``, ``--backend`` and ``--onnx``: where and how the networks run."""
     p.add_argument("--device", default="auto", help="auto (CUDA if available), cpu, cuda, ...")
     p.add_argument(
         "--threads",
         type=int,
         default=1,
         metavar="N",
-        help="torch CPU threads (default 1: faster than 2 for these small networks on a "
-        "2-core CPU; docs/results.md)",
+        help="CPU threads of torch and onnxruntime (default 1: faster than 2 for these small "
+        "networks on a 2-core CPU; docs/results.md)",
     )
+    p.add_argument(
+        "--backend",
+        default="torch",
+        choices=("torch", "onnx"),
+        help="run the networks with torch (default) or onnxruntime (pip install 'cass[onnx]'; "
+        "graphs of --onnx, else exported to ~/.cache/cass on first use)",
+    )
+    p.add_argument(
+        "--onnx",
+        metavar="DIR",
+        help="with --backend onnx: the graphs of `cass export --format onnx --out DIR`",
+    )
+
+
+def load_estimator(args):
+    """The :class:`~cass.inference.estimator.Estimator` of ``--checkpoint``, ``--device``,
+    ``--ends``, ``--end-network``, ``--votes``, ``--backend`` and ``--onnx``."""
+    from cass.inference.estimator import Estimator
+
+    return Estimator.from_checkpoint(
+        args.checkpoint,
+        device=args.device,
+        end_network=end_network_choice(args),
+        votes=args.votes,
+        backend=args.backend,
+        onnx_dir=onnx_dir(args),
+    )
+
+
+def onnx_dir(args) -> str | None:
+    """``--onnx``, refused without ``--backend onnx``."""
+    from cass.errors import InputError
+
+    if args.onnx and args.backend != "onnx":
+        raise InputError(f"--onnx {args.onnx}: only used with --backend onnx")
+    return args.onnx
 
 
 def add_end_network_argument(p) -> None:

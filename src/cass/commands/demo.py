@@ -6,7 +6,10 @@ from cass.commands._config_args import apply_threads
 from cass.commands._inference_args import (
     add_end_network_argument,
     add_pipeline_arguments,
+    add_runtime_arguments,
+    add_votes_argument,
     end_network_choice,
+    onnx_dir,
 )
 
 DESCRIPTION = """\
@@ -32,9 +35,9 @@ def add_parser(subparsers) -> None:
         help="comma-separated: builtin, builtin:CKPT, gt (default builtin,gt)",
     )
     add_end_network_argument(p)
+    add_votes_argument(p)
     add_pipeline_arguments(p)
-    p.add_argument("--device", default="auto")
-    p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads")
+    add_runtime_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -56,6 +59,9 @@ def run(args) -> int:
         Pipeline.from_args(args),
         args.device,
         end_network=end_network_choice(args),
+        votes=args.votes,
+        backend=args.backend,
+        onnx_dir=onnx_dir(args),
     )
     for name, run_ in runs.items():
         print(f"\n## segmenter: {name}\n")

@@ -5,7 +5,8 @@ from __future__ import annotations
 from cass.commands._config_args import apply_threads
 from cass.commands._inference_args import (
     add_model_arguments,
-    end_network_choice,
+    load_estimator,
+    onnx_dir,
 )
 
 DESCRIPTION = """\
@@ -46,17 +47,14 @@ def run(args) -> int:
     from pathlib import Path
 
     from cass.errors import InputError
-    from cass.inference.estimator import Estimator
     from cass.inference.pipeline import Pipeline
     from cass.inference.run_split import infer_split
     from cass.inference.segmenters import make_segmenter
 
     if args.limit is not None and args.limit < 1:
         raise InputError(f"--limit {args.limit}: expected a positive number of frames")
-    estimator = Estimator.from_checkpoint(
-        args.checkpoint, device=args.device, end_network=end_network_choice(args)
-    )
-    segmenter = make_segmenter(args.segmenter, str(estimator.device))
+    estimator = load_estimator(args)
+    segmenter = make_segmenter(args.segmenter, str(estimator.device), args.backend, onnx_dir(args))
     summary = infer_split(
         estimator,
         args.data,

@@ -5,7 +5,8 @@ from __future__ import annotations
 from cass.commands._config_args import apply_threads
 from cass.commands._inference_args import (
     add_model_arguments,
-    end_network_choice,
+    load_estimator,
+    onnx_dir,
 )
 
 DESCRIPTION = """\
@@ -49,7 +50,7 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _detections(spec: str, rgb, depth, K, device: str):
+def _detections(spec: str, rgb, depth, K, device: str, backend: str, onnx: str | None):
     import pickle
 
     from cass.errors import InputError
@@ -65,7 +66,7 @@ def _detections(spec: str, rgb, depth, K, device: str):
         return detections_from_pickle(data, arg, depth.shape)
     if kind == "gt":
         raise InputError("--segmenter gt needs a dataset; use `cass infer` for that")
-    return make_segmenter(spec, device).segmenter(rgb, depth, K=K)
+    return make_segmenter(spec, device, backend, onnx).segmenter(rgb, depth, K=K)
 
 
 def run(args) -> int:
@@ -73,22 +74,21 @@ def run(args) -> int:
     from pathlib import Path
 
     from cass.inference import outputs
-    from cass.inference.estimator import Estimator
     from cass.inference.images import read_depth, read_rgb
     from cass.inference.inputs import check_frame, resolve_intrinsics
     from cass.inference.pipeline import Pipeline
     from cass.viz import write_rgb_png
 
+    onnx = onnx_dir(args)  # a misplaced --onnx fails before any file is read
     rgb = read_rgb(args.rgb)
     depth = read_depth(args.depth, args.depth_scale)
     rgb, depth = check_frame(rgb, depth, (f"--rgb {args.rgb}", f"--depth {args.depth}"))
     intr = resolve_intrinsics(args.intrinsics, depth.shape[1], depth.shape[0])
-    estimator = Estimator.from_checkpoint(
-        args.checkpoint, device=args.device, end_network=end_network_choice(args)
-    )
+    estimator = load_estimator(args)
     kind = args.segmenter.partition(":")[0]  # precomputed detections: ranked by their scores
     pipeline = estimator.resolve(Pipeline.from_args(args).for_segmenter(kind))
-    detections = _detections(args.segmenter, rgb, depth, intr.K, str(estimator.device))
+    device = str(estimator.device)
+    detections = _detections(args.segmenter, rgb, depth, intr.K, device, args.backend, onnx)
     objects = estimator.predict(
         rgb,
         depth,
@@ -108,6 +108,7 @@ def run(args) -> int:
             "depth": str(args.depth),
             "checkpoint": estimator.source,
             "segmenter": args.segmenter,
+            "backend": estimator.backend,
             **pipeline.settings(),
         },
     )

@@ -39,6 +39,7 @@ class EndClassifier:
     def __init__(self, net: EndNet, device="cpu", source: str = "<in memory>"):
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
+        self.forward = self.net  # cass.onnx.use_onnx swaps in its graph
         self.config: EndNetConfig = net.config
         self.source = source
 
@@ -108,4 +109,4 @@ class EndClassifier:
             views.append(end_input(points[pick], colors[pick], R_view, t, size))
         x = torch.from_numpy(np.stack(views)).to(self.device)
         c = torch.full((VIEWS,), END_CATEGORIES.index(category), device=self.device)
-        return float(self.net(x, c).mean())
+        return float(self.forward(x, c).mean())

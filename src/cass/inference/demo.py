@@ -60,10 +60,14 @@ def run_demo(
     device: str = "auto",
     progress: bool = True,
     end_network: str | Path | bool = True,
+    votes: int | None = None,
+    backend: str = "torch",
+    onnx_dir: str | Path | None = None,
 ) -> dict:
     """Generate ``frames`` test frames and run the model on them with each segmenter and
-    ``pipeline`` (default :class:`~cass.inference.pipeline.Pipeline()`); ``end_network``
-    as for :meth:`~cass.inference.estimator.Estimator.from_checkpoint`.
+    ``pipeline`` (default :class:`~cass.inference.pipeline.Pipeline()`); ``end_network``,
+    ``votes``, ``backend`` and ``onnx_dir`` as for
+    :meth:`~cass.inference.estimator.Estimator.from_checkpoint`.
 
     Returns:
         ``{segmenter: {"report": EvaluationReport, "objects": [(frame, rows)],
@@ -82,7 +86,14 @@ def run_demo(
         out=str(data), split="test", frames=frames, seed=seed, frames_per_scene=1
     )
     generate(config, progress=progress)
-    estimator = Estimator.from_checkpoint(checkpoint, device=device, end_network=end_network)
+    estimator = Estimator.from_checkpoint(
+        checkpoint,
+        device=device,
+        end_network=end_network,
+        votes=votes,
+        backend=backend,
+        onnx_dir=onnx_dir,
+    )
     runs = {}
     for spec in segmenters:
         name = spec.split(":")[0]
@@ -91,7 +102,7 @@ def run_demo(
             estimator,
             data,
             "test",
-            make_segmenter(spec, str(estimator.device)),
+            make_segmenter(spec, str(estimator.device), backend, onnx_dir),
             folder,
             pipeline=pipeline,
             overlays=frames,

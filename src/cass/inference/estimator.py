@@ -55,11 +55,15 @@ from cass.inference.table import (
     rest_on_table,
     touches,
 )
+from cass.models.cass_net import pool_prediction
 
-__all__ = ["Estimator", "SkippedObjectWarning", "UntrainedCategoryWarning"]
+__all__ = ["DEFAULT_VOTES", "Estimator", "SkippedObjectWarning", "UntrainedCategoryWarning"]
 
 # what the network reads of each item (``border`` only with model.border_inputs)
 KEYS = ("rgb", "choose", "points", "class_id", "border")
+# votes of the dense pose head per object at inference (of spec.n_points; measured:
+# docs/results.md, Design choices); 0 would be every point
+DEFAULT_VOTES = 0
 ICP_POINTS = 500  # observed points for ICP, the table and the box: distinct mask pixels, at most
 # refine's ICP keeps the translation along its least-constrained direction when that is
 # constrained less than this fraction of the best (a laptop's hinge; refine_pose's
@@ -94,6 +98,9 @@ class Estimator:
             :func:`cass.inference.pipeline.auto_refine` of ``categories``).
         end_network: a :class:`cass.ends.EndClassifier` for ``ends="network"`` (and what
             ``ends="auto"`` then means), or ``None``.
+        votes: the dense pose head votes at this many of each object's observed points
+            (:meth:`cass.models.CassNet.predict`); ``None``: :data:`DEFAULT_VOTES`; ``0``:
+            at all of them.
 
     Use :meth:`from_checkpoint` to load one; :meth:`predict` on a frame.
     """
@@ -106,9 +113,16 @@ class Estimator:
         device="cpu",
         auto_refine: str | None = None,
         end_network=None,
+        votes: int | None = None,
     ):
+        votes = DEFAULT_VOTES if votes is None else votes
+        if isinstance(votes, bool) or not isinstance(votes, int) or votes < 0:
+            raise InputError(f"votes={votes!r}: expected a whole number >= 0 (0: every point)")
+        self.votes = votes
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
+        self.forward_votes = self.net.predict_votes  # cass.onnx.use_onnx swaps in its graph
+        self.backend = "torch"
         self.categories = list(categories)
         self.class_ids = tuple(sorted(by_name(c).id for c in self.categories))
         self.spec = spec
@@ -154,6 +168,9 @@ class Estimator:
         device: str = "auto",
         categories=None,
         end_network: str | Path | bool | None = True,
+        votes: int | None = None,
+        backend: str = "torch",
+        onnx_dir: str | Path | None = None,
     ) -> Estimator:
         """Load ``model.pt`` / ``checkpoint.pt`` of ``cass train`` (default: the bundled model).
 
@@ -164,6 +181,11 @@ class Estimator:
                 others is refused.
             end_network: an ``ends.pt`` of ``cass train-ends``, ``True`` for the bundled
                 one (:func:`cass.pretrained.ends_path`), ``False`` or ``None`` for none.
+            votes: as for :class:`Estimator`.
+            backend: ``"torch"``, or ``"onnx"`` to run the pose and end networks with
+                onnxruntime (:func:`cass.onnx.use_onnx`; the graphs of ``onnx_dir``, or
+                exported to a cache on first use).
+            onnx_dir: a folder of ``cass export --format onnx``.
 
         Raises:
             InputError: missing or foreign file, or other categories than asked.
@@ -210,8 +232,14 @@ class Estimator:
 
             ends_file = None if end_network is True else end_network
             ends = EndClassifier.from_file(ends_file, _device(device))
-        est = cls(net, cats, spec, _device(device), end_network=ends)
+        est = cls(net, cats, spec, _device(device), end_network=ends, votes=votes)
         est.source = str(path)
+        from cass.onnx import check_backend, use_onnx
+
+        if check_backend(backend) == "onnx":
+            use_onnx(estimator=est, folder=onnx_dir)
+        elif onnx_dir is not None:
+            raise InputError(f"onnx_dir {onnx_dir}: only used with backend 'onnx'")
         return est
 
     def predict(
@@ -419,7 +447,7 @@ class Estimator:
     @torch.no_grad()
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
         batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
-        out = self.net.predict(batch)
+        out = pool_prediction(self.forward_votes(batch, self.votes), self.net.cfg.vote_radius)
         return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "code", "confidence")}
 
 

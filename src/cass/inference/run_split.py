@@ -152,6 +152,8 @@ def infer_split(
         "pipeline": PIPELINE_REVISION,
         "checkpoint": estimator.source,
         "checkpoint_sha256": _sha256(estimator.source),
+        "votes": estimator.votes,
+        "backend": estimator.backend,
     }
     if pipeline.ends == "network":
         settings["end_network"] = estimator.end_network.source

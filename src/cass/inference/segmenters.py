@@ -158,27 +158,39 @@ class BuiltinFrameSegmenter:
 
     name = "builtin"
 
-    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu"):
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        device: str = "cpu",
+        backend: str = "torch",
+        onnx_dir: str | Path | None = None,
+    ):
         from cass.segmentation import BuiltinSegmenter
 
         if checkpoint is None:
             from cass.pretrained import segmenter_path
 
             checkpoint = segmenter_path()
-        self.segmenter = BuiltinSegmenter.from_checkpoint(checkpoint, device=device)
+        self.segmenter = BuiltinSegmenter.from_checkpoint(
+            checkpoint, device=device, backend=backend, onnx_dir=onnx_dir
+        )
         self.source = str(checkpoint)  # recorded with inference results
 
     def __call__(self, record) -> list[Detection]:
         return self.segmenter(record.color, record.depth, K=record.intrinsics.K)
 
 
-def make_segmenter(spec: str, device: str = "cpu"):
-    """A frame segmenter from ``gt``, ``builtin[:CHECKPOINT]`` or ``precomputed:PATH``."""
+def make_segmenter(
+    spec: str, device: str = "cpu", backend: str = "torch", onnx_dir: str | Path | None = None
+):
+    """A frame segmenter from ``gt``, ``builtin[:CHECKPOINT]`` or ``precomputed:PATH``;
+    ``backend`` and ``onnx_dir`` as for :meth:`cass.segmentation.BuiltinSegmenter.from_checkpoint`
+    (the others have no network)."""
     kind, _, arg = spec.partition(":")
     if kind == "gt" and not arg:
         return GtSegmenter()
     if kind == "builtin":
-        return BuiltinFrameSegmenter(arg or None, device)
+        return BuiltinFrameSegmenter(arg or None, device, backend, onnx_dir)
     if kind == "precomputed" and arg:
         return PrecomputedSegmenter(arg)
     raise InputError(

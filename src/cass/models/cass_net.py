@@ -45,7 +45,7 @@ from cass.models.rgbd_encoder import RGBDEncoder
 from cass.models.vae import Latent, ShapeVAE
 from cass.models.votes import pool_votes
 
-__all__ = ["CassNet", "count_parameters"]
+__all__ = ["CassNet", "VOTE_KEYS", "count_parameters", "pool_prediction"]
 
 STAGES = (1, 2, 3)
 
@@ -348,6 +348,22 @@ class CassNet(nn.Module):
         }
 
     def _pose(self, batch: dict[str, Tensor], rgbd: Latent | None) -> _Pose:
+        pose = self._pose_votes(batch, rgbd)
+        if pose.votes is None:
+            return pose
+        votes = pose.votes
+        R, t = pool_votes(votes.R, votes.offset, votes.confidence, self.cfg.vote_radius)
+        return _Pose(R, t, votes)
+
+    def _pose_votes(
+        self, batch: dict[str, Tensor], rgbd: Latent | None, votes: int | None = None
+    ) -> _Pose:
+        """The global head's pose (``votes`` None), or the dense head's votes with each
+        vote's ``offset`` made its translation (``R`` and ``t`` not pooled yet: None).
+
+        In training the dense head votes at ``dense_points`` random points; in eval mode
+        at every point, or with ``votes`` at that many evenly spaced ones (the observed
+        points are a random sample already, so any subset is one too)."""
         points = batch["points"]
         centroid = points.mean(dim=1)
         feats = [] if self.cfg.no_cass else [rgbd.mu]
@@ -364,16 +380,18 @@ class CassNet(nn.Module):
             pick = torch.randperm(points.shape[1], device=points.device)[: self.cfg.dense_points]
             points, per_point, pixels = points[:, pick], per_point[:, :, pick], pixels[:, :, pick]
             border = None if border is None else border[:, :, pick]
-        votes = self.pose_head(
+        elif not self.pose_head.training and votes and votes < points.shape[1]:
+            pick = torch.linspace(0, points.shape[1] - 1, votes, device=points.device).long()
+            points, per_point, pixels = points[:, pick], per_point[:, :, pick], pixels[:, :, pick]
+            border = None if border is None else border[:, :, pick]
+        head = self.pose_head(
             features,
             per_point,
             batch["class_id"],
             pixels if self.cfg.dense_pixels else None,
             border,
         )
-        votes = votes._replace(offset=points + votes.offset)  # translation of each vote
-        R, t = pool_votes(votes.R, votes.offset, votes.confidence, self.cfg.vote_radius)
-        return _Pose(R, t, votes)
+        return _Pose(None, None, head._replace(offset=points + head.offset))
 
     def _rotation_target(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, 3, 3)`` the rotation the pose loss trains towards: ``batch["R"]``, with
@@ -418,13 +436,15 @@ class CassNet(nn.Module):
     # ------------------------------------------------------------------ inference
 
     @torch.no_grad()
-    def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+    def predict(self, batch: dict[str, Tensor], votes: int | None = None) -> dict[str, Tensor]:
         """Inference from RGB-D alone (the 3D encoder is not used). Call ``eval()`` first.
 
         Args:
             batch: ``rgb (B,3,H,W)``, ``choose (B,P)``, ``points (B,P,3)`` (camera frame,
                 metres), ``class_id (B,)`` and, with ``model.border_inputs``, ``border
                 (B,P,4)``; other keys are ignored.
+            votes: the dense head votes at this many of the P points (evenly spaced);
+                None or 0: at all of them.
 
         Returns:
             ``"R"`` ``(B, 3, 3)`` object-to-camera rotation; ``"t"`` ``(B, 3)`` translation,
@@ -438,22 +458,55 @@ class CassNet(nn.Module):
             the confidence of the returned pose itself; 1 for the global head, which has
             none).
         """
+        return pool_prediction(self.predict_votes(batch, votes), self.cfg.vote_radius)
+
+    def predict_votes(
+        self, batch: dict[str, Tensor], votes: int | None = None
+    ) -> dict[str, Tensor]:
+        """:meth:`predict` before its votes are pooled into one pose (the part that
+        :mod:`cass.onnx` exports; :func:`pool_prediction` finishes it).
+
+        Returns:
+            ``"recon"`` ``(B, M, 3)``, ``"code"`` ``(B, N)`` as :meth:`predict`;
+            ``"vote_R"`` ``(B, S, 3, 3)``, ``"vote_t"`` ``(B, S, 3)`` and
+            ``"vote_confidence"`` ``(B, S)``: the dense head's votes, or the global head's
+            pose as one vote of confidence 1 (``S = 1``).
+        """
         check_batch(batch, KEYS_PREDICT)
         rgbd = self.rgbd_encoder(batch["rgb"], batch["choose"], batch["points"])
-        recon = self.decoder(rgbd.mu)
-        pose = self._pose(batch, rgbd)
+        pose = self._pose_votes(batch, rgbd, votes)
         if pose.votes is None:
-            confidence = pose.t.new_ones(pose.t.shape[0])
+            votes = (pose.R[:, None], pose.t[:, None], pose.t.new_ones(pose.t.shape[0], 1))
         else:
-            confidence = pose.votes.confidence.amax(dim=1)
+            votes = (pose.votes.R, pose.votes.offset, pose.votes.confidence)
         return {
-            "R": pose.R,
-            "t": pose.t,
-            "recon": recon,
-            "size": recon.amax(dim=1) - recon.amin(dim=1),
+            "recon": self.decoder(rgbd.mu),
             "code": rgbd.mu,
-            "confidence": confidence,
+            **dict(zip(VOTE_KEYS, votes, strict=True)),
         }
+
+
+VOTE_KEYS = ("vote_R", "vote_t", "vote_confidence")
+
+
+def pool_prediction(raw: dict[str, Tensor], vote_radius: float) -> dict[str, Tensor]:
+    """:meth:`CassNet.predict`'s output from :meth:`CassNet.predict_votes`' (``raw``): the
+    votes pooled (:func:`~cass.models.votes.pool_votes`; a single vote is the pose), the
+    size and the confidence added."""
+    R, t, confidence = (raw[k] for k in VOTE_KEYS)
+    if R.shape[1] == 1:
+        R, t = R[:, 0], t[:, 0]
+    else:
+        R, t = pool_votes(R, t, confidence, vote_radius)
+    recon = raw["recon"]
+    return {
+        "R": R,
+        "t": t,
+        "recon": recon,
+        "size": recon.amax(dim=1) - recon.amin(dim=1),
+        "code": raw["code"],
+        "confidence": confidence.amax(dim=1),
+    }
 
 
 def _border_features(batch: dict[str, Tensor]) -> Tensor:

@@ -134,6 +134,7 @@ class CategoryRescorer:
         self, net: CategoryNet, prob_weight: float = 1.0, peak_weight: float = 0.0, seed=0
     ):
         self.net = net.eval()
+        self.forward = self.net  # cass.onnx.use_onnx swaps in its graph
         self.prob_weight = float(prob_weight)
         self.peak_weight = float(peak_weight)
         self.seed = int(seed)
@@ -163,7 +164,7 @@ class CategoryRescorer:
     def probabilities(self, inputs: np.ndarray) -> np.ndarray:
         """``(B, N, 6)`` inputs of :func:`category_input` -> ``(B, 1 + C)`` probabilities."""
         x = torch.from_numpy(inputs).to(self.device)
-        return torch.softmax(self.net(x).float(), 1).cpu().numpy().astype(np.float64)
+        return torch.softmax(self.forward(x).float(), 1).cpu().numpy().astype(np.float64)
 
     def combine(
         self, p: np.ndarray, class_probs: np.ndarray, peaks: np.ndarray

@@ -61,6 +61,9 @@ class BuiltinSegmenter:
             raise InputError(f"score_threshold={score_threshold}: expected a value in [0, 1]")
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
+        self.forward = self.net  # cass.onnx.use_onnx swaps in its graph
+        self.backend = "torch"
+        self.source = "<in memory>"
         self.input_cfg = input_cfg
         self.post = post or PostConfig()
         self.score_threshold = float(score_threshold)
@@ -72,9 +75,14 @@ class BuiltinSegmenter:
         path: str | Path,
         device: str | torch.device = "cpu",
         score_threshold: float | None = None,
+        backend: str = "torch",
+        onnx_dir: str | Path | None = None,
     ) -> BuiltinSegmenter:
         """Load ``segmenter.pt`` (or a ``cass train-segmenter`` checkpoint); BatchNorm is
         folded into the convolutions (:func:`~cass.segmentation.model.fuse_batchnorm`).
+        ``backend="onnx"`` runs its networks with onnxruntime (:func:`cass.onnx.use_onnx`;
+        the graphs of ``onnx_dir``, a folder of ``cass export --format onnx``, or
+        exported to a cache on first use).
 
         Raises:
             InputError: the file is missing, damaged or not a segmenter, or its class ids are
@@ -100,7 +108,15 @@ class BuiltinSegmenter:
             )
         if score_threshold is None:
             score_threshold = float(data.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
-        return cls(net, input_cfg, post, score_threshold, device, category)
+        seg = cls(net, input_cfg, post, score_threshold, device, category)
+        seg.source = str(path)
+        from cass.onnx import check_backend, use_onnx
+
+        if check_backend(backend) == "onnx":
+            use_onnx(segmenter=seg, folder=onnx_dir)
+        elif onnx_dir is not None:
+            raise InputError(f"onnx_dir {onnx_dir}: only used with backend 'onnx'")
+        return seg
 
     @torch.inference_mode()
     def heads(self, rgb: np.ndarray, depth: np.ndarray) -> dict[str, torch.Tensor]:
@@ -110,7 +126,7 @@ class BuiltinSegmenter:
         size = input_size_for(*rgb.shape[:2], self.input_cfg)
         small_rgb, small_depth = resize_frame(rgb, depth, size, self.input_cfg.min_valid)
         x = torch.from_numpy(normalize_input(small_rgb, small_depth, self.input_cfg))
-        out = self.net(x[None].to(self.device))
+        out = self.forward(x[None].to(self.device))
         return {k: v[0].float().cpu() for k, v in out.items()}
 
     def _instances(self, rgb: np.ndarray, depth: np.ndarray):
