@@ -10,6 +10,7 @@ from cass.geometry.projection import (
     REAL_INTRINSICS,
     Intrinsics,
     backproject,
+    backproject_mask,
     project,
 )
 from cass.geometry.rest_pose import tilt_from_table
@@ -113,6 +114,25 @@ def test_project_backproject_round_trip_hand_case():
     assert pix.tolist() == [[100, 200], [300, 10]]
     np.testing.assert_allclose(project(pts, K), pix[:, ::-1].astype(float), atol=1e-9)
     np.testing.assert_allclose(pts[:, 2], [1.5, 0.7])
+
+
+def test_backproject_mask_is_backproject_of_the_mask():
+    rng = np.random.default_rng(4)
+    K = CAMERA_INTRINSICS.K
+    depth = rng.uniform(0.3, 2.0, (480, 640))
+    depth[rng.random((480, 640)) < 0.1] = 0.0
+    depth[rng.random((480, 640)) < 0.05] = np.nan
+    for _ in range(5):
+        mask = np.zeros((480, 640), bool)
+        y, x = rng.integers(0, 400), rng.integers(0, 560)
+        mask[y : y + rng.integers(1, 80), x : x + rng.integers(1, 80)] = True
+        mask &= rng.random(mask.shape) < 0.7
+        want, want_pix = backproject(depth, K, mask)
+        got, got_pix = backproject_mask(depth, K, mask)
+        np.testing.assert_array_equal(got_pix, want_pix)
+        np.testing.assert_array_equal(got, want)
+    empty, empty_pix = backproject_mask(depth, K, np.zeros((480, 640), bool))
+    assert empty.shape == (0, 3) and empty_pix.shape == (0, 2)
 
 
 def test_intrinsics_parse():

@@ -22,7 +22,7 @@ from cass.datasets.instance_index import default_cache_root, require_frames, spl
 from cass.datasets.reader import NocsDataset
 from cass.ends.model import END_CATEGORIES
 from cass.errors import InputError
-from cass.geometry.projection import backproject
+from cass.geometry.projection import backproject_mask
 from cass.geometry.rest_pose import LYING_TILT_DEG, tilt_from_table
 from cass.parallel import spawn_map
 
@@ -87,7 +87,7 @@ def _frame_samples(ds: NocsDataset, i: int, n_points: int) -> list[tuple]:
         mask = (record.mask == record.instance_ids[k]) & (record.depth > 0)
         if mask.sum() < MIN_PIXELS:
             continue
-        points, pixels = backproject(record.depth, record.intrinsics.K, mask)
+        points, pixels = backproject_mask(record.depth, record.intrinsics.K, mask)
         pick = rng.choice(len(points), n_points, replace=len(points) < n_points)
         rows.append(
             (

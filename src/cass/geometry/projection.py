@@ -12,7 +12,14 @@ import numpy as np
 
 from cass.errors import InputError
 
-__all__ = ["Intrinsics", "CAMERA_INTRINSICS", "REAL_INTRINSICS", "project", "backproject"]
+__all__ = [
+    "Intrinsics",
+    "CAMERA_INTRINSICS",
+    "REAL_INTRINSICS",
+    "project",
+    "backproject",
+    "backproject_mask",
+]
 
 
 @dataclass(frozen=True)
@@ -85,3 +92,28 @@ def backproject(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None
     x = (cols - K[0, 2]) * z / K[0, 0]
     y = (rows - K[1, 2]) * z / K[1, 1]
     return np.stack([x, y, z], -1), np.stack([rows, cols], -1)
+
+
+def backproject_mask(depth: np.ndarray, K: np.ndarray, mask: np.ndarray):
+    """:func:`backproject` of ``mask``'s pixels only, the same points in the same order,
+    working inside the mask's box (a few of a frame's pixels, not all of them).
+
+    Args:
+        depth: ``(H, W)`` metres; K: ``(3, 3)``; mask: ``(H, W)`` bool.
+
+    Returns:
+        points ``(N, 3)`` float64 and their frame pixels ``(N, 2)`` (row, col).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return np.zeros((0, 3)), np.zeros((0, 2), np.int64)
+    y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    box = np.asarray(depth[y0:y1, x0:x1], dtype=np.float64)
+    valid = np.isfinite(box) & (box > 0) & mask[y0:y1, x0:x1]
+    r, c = np.nonzero(valid)
+    z = box[r, c]
+    r, c = r + y0, c + x0
+    x = (c - K[0, 2]) * z / K[0, 0]
+    y = (r - K[1, 2]) * z / K[1, 1]
+    return np.stack([x, y, z], -1), np.stack([r, c], -1)

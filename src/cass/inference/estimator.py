@@ -27,7 +27,7 @@ from cass.datasets.window import depth_to_mm
 from cass.ends.model import END_CATEGORIES, LOOK_ALIKE
 from cass.errors import InputError
 from cass.geometry.boxes import center_on_box, grow_box_to_points
-from cass.geometry.projection import backproject
+from cass.geometry.projection import backproject_mask
 from cass.inference.handle import face_handle
 from cass.inference.icp import refine_pose
 from cass.inference.inputs import (
@@ -45,7 +45,7 @@ from cass.inference.pipeline import (
     parse_shape,
 )
 from cass.inference.pipeline import auto_refine as default_auto_refine  # (a parameter's name)
-from cass.inference.records import Detection, ObjectEstimate, mask_bbox
+from cass.inference.records import Detection, ObjectEstimate
 from cass.inference.shape_fit import fit_shape
 from cass.inference.table import (
     choose_end,
@@ -454,15 +454,11 @@ class Estimator:
 def _observed_points(depth, K, mask, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Up to ``n`` distinct back-projected depth points of ``mask``, ``(<=n, 3)``, and their
     ``(<=n, 2)`` frame pixels (row, col)."""
-    y1, x1, y2, x2 = (int(v) for v in mask_bbox(mask))
-    K_box = np.array(K, dtype=np.float64)
-    K_box[0, 2] -= x1  # the box's own camera: same rays, shifted pixel origin
-    K_box[1, 2] -= y1
-    points, pixels = backproject(depth[y1:y2, x1:x2], K_box, mask[y1:y2, x1:x2])
+    points, pixels = backproject_mask(depth, K, mask)
     if len(points) > n:
         keep = np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))
         points, pixels = points[keep], pixels[keep]
-    return points, pixels + [y1, x1]
+    return points, pixels
 
 
 def _grow_box(obj: ObjectEstimate, observed: np.ndarray) -> None:

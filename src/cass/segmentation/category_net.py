@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from cass.errors import InputError
-from cass.geometry.projection import backproject
+from cass.geometry.projection import backproject_mask
 
 __all__ = ["CategoryNetConfig", "CategoryNet", "category_input", "mask_points", "MIN_POINTS"]
 
@@ -110,7 +110,7 @@ def mask_points(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The depth points ``(P, 3)`` float64 (metres, camera frame) of ``mask (H, W)`` and
     their colours ``(P, 3)`` uint8."""
-    points, pixels = backproject(depth, K, mask)
+    points, pixels = backproject_mask(depth, K, mask)
     return points, rgb[pixels[:, 0], pixels[:, 1]]
 
 
