@@ -3,11 +3,11 @@ cheaper fits (fewer Adam steps, fewer decoded template points), on one split.
 
     python benchmarks/shape_fit_sweep.py DATA --split val --segmenter builtin \
         --out runs/shape_fit_sweep [--checkpoint MODEL] [--fits 40x256,20x128,10x128] \
-        [--limit 300]
+        [--limit 300] [--votes N]
 
 Each setting runs the split through the default pipeline (``Pipeline()``: ICP on laptops,
 joint score, table snap, box growing) with ``shape="network"`` (no fit) or the fit of
-cameras and laptops (``shape="auto"``) at ``STEPSxPOINTS`` of ``--fits``
+cameras and laptops (``shape="fit:camera,laptop"``) at ``STEPSxPOINTS`` of ``--fits``
 (:func:`~cass.inference.shape_fit.fit_shape`'s ``steps`` and ``template_points``).
 Results go to ``OUT/<setting>/results`` (resumable, as ``cass infer``). Printed per setting:
 the mean row of the NOCS table (APs in %, CD in 1e-3 m^2) and the median milliseconds of one
@@ -22,8 +22,6 @@ import time
 import warnings
 from pathlib import Path
 
-import torch
-
 from cass.evaluation.evaluator import evaluate
 from cass.evaluation.io import load_results
 from cass.inference import estimator as estimator_module
@@ -31,6 +29,7 @@ from cass.inference.pipeline import Pipeline
 from cass.inference.run_split import infer_split
 from cass.inference.segmenters import make_segmenter
 from cass.inference.shape_fit import fit_shape
+from cass.threads import set_threads
 
 METRICS = ("IoU25", "IoU50", "IoU75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
 
@@ -68,10 +67,13 @@ def main() -> None:
     ap.add_argument("--out", required=True, help="folder for the result pickles")
     ap.add_argument("--fits", default="40x256,20x128,10x128", help="STEPSxPOINTS, comma-separated")
     ap.add_argument("--limit", type=int, help="the first LIMIT frames only")
+    ap.add_argument("--votes", type=int, help="the estimator's votes (default: its default)")
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     warnings.simplefilter("ignore", estimator_module.SkippedObjectWarning)  # tiny masks
-    est = estimator_module.Estimator.from_checkpoint(args.checkpoint, device="cpu")
+    est = estimator_module.Estimator.from_checkpoint(
+        args.checkpoint, device="cpu", votes=args.votes
+    )
     segmenter = make_segmenter(args.segmenter, "cpu")
     settings = [None, *parse_fits(args.fits)]  # None: no fit
     print("| shape | fit ms | " + " | ".join(METRICS) + " | CD |")
@@ -81,7 +83,7 @@ def main() -> None:
         if fit is None:
             name, steps = "network", Pipeline(shape="network")
         else:
-            name, steps = f"fit_{fit[0]}x{fit[1]}", Pipeline(shape="auto")
+            name, steps = f"fit_{fit[0]}x{fit[1]}", Pipeline(shape="fit:camera,laptop")
             estimator_module.fit_shape = timed_fit(*fit, times)
         folder = Path(args.out) / name
         infer_split(

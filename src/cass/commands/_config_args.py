@@ -16,14 +16,14 @@ def add_set_argument(p, examples: str) -> None:
 
 
 def apply_threads(threads: int | None) -> None:
-    """Set torch's CPU thread count (``None``: leave torch's default), refusing a
+    """Set the CPU thread count of torch, onnxruntime and numpy's BLAS
+    (:func:`cass.threads.set_threads`; ``None``: leave the defaults), refusing a
     non-positive one."""
     if threads is None:
         return
-    import torch
-
     from cass.errors import InputError
+    from cass.threads import set_threads
 
     if threads < 1:
         raise InputError(f"--threads {threads}: expected a positive number")
-    torch.set_num_threads(threads)
+    set_threads(threads)
