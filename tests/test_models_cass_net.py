@@ -122,6 +122,7 @@ def test_no_bm_losses():
     cfg = net.cfg
     expected = (
         out["cd_3d"]
+        + out["cd_rgbd"]  # the RGB-D reconstruction stays; the paper adds L2 to it
         + cfg.kl_weight * out["kl"]
         + 0.5 * out["box"]
         + cfg.code_weight * out["code_l2"]
@@ -240,7 +241,8 @@ def test_set_stage_freezes_batchnorm_statistics_and_survives_train():
     net.set_stage(2)  # back to training the stage, frozen modules still in eval mode
     assert net.pose_head.training and not net.vae.training
     net.set_stage(3)
-    assert all(m.training for m in net.modules())
+    frozen = {id(m) for m in net.frozen_norms(3)}
+    assert frozen and all(m.training == (id(m) not in frozen) for m in net.modules())
 
 
 def test_stage_errors():

@@ -12,7 +12,14 @@ def test_defaults_are_the_paper_settings():
     assert cfg.latent_dim == 1024 and cfg.n_points == 500 and cfg.n_obs_points == 500
     assert cfg.pho_channels == 32 and cfg.decoder_hidden == 512 and cfg.template == "ellipsoid"
     assert cfg.pointnet_dims == (64, 128, 256, 512) and cfg.num_classes == 6
-    assert ModelConfig.paper() == cfg
+    # the paper preset is the defaults' sizes with the paper's losses and F_pho
+    paper = ModelConfig.paper()
+    assert paper.replace(
+        pose_pho_channels=cfg.pose_pho_channels, pho_project=True, kl_weight=cfg.kl_weight,
+        rot_weight=cfg.rot_weight,
+    ) == cfg
+    assert paper.kl_weight == 1.0 and paper.rot_weight == 0.0 and not paper.pho_project
+    assert paper.pose_pho_channels == paper.latent_dim and paper.method == "cass"
     assert cfg.feature_dims == 3 * 1024
     assert ModelConfig(no_cass=True).feature_dims == 2 * 1024
     assert cfg.pose_head == "global"  # the paper's single pose per instance

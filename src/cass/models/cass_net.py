@@ -21,6 +21,7 @@ is inference (the 3D encoder is not used).
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from typing import NamedTuple
 
 import torch
@@ -106,7 +107,9 @@ class CassNet(nn.Module):
             variational=not (cfg.no_vae or cfg.no_bm),
             logvar_init=cfg.logvar_init,
         )
-        self.pho_feature = PhotometricFeature(n, cfg.pose_pho_channels, cfg.cnn_dims)
+        self.pho_feature = PhotometricFeature(
+            n, cfg.pose_pho_channels, cfg.cnn_dims, cfg.pho_project
+        )
         # class ids whose targets flip_canonical turns (not saved: the config says them)
         flip_ids = [by_name(name).id for name in cfg.flip_category_names]
         self.register_buffer("flip_ids", torch.tensor(flip_ids, dtype=torch.long), persistent=False)
@@ -212,14 +215,35 @@ class CassNet(nn.Module):
         return names
 
     def train(self, mode: bool = True) -> CassNet:
-        """``nn.Module.train``, but modules frozen by :meth:`set_stage` stay in eval mode."""
+        """``nn.Module.train``, but modules frozen by :meth:`set_stage` stay in eval mode,
+        and in stage 3 the shared PointNet's BatchNorm layers too (:meth:`frozen_norms`)."""
         super().train(mode)
         if mode and self._stage is not None:
             keep = {id(m) for m in self.stage_modules(self._stage)}
             for child in self.children():
                 if id(child) not in keep:
                     child.eval()
+            for norm in self.frozen_norms(self._stage):
+                norm.eval()
         return self
+
+    def frozen_norms(self, stage: int) -> list[nn.Module]:
+        """The BatchNorm layers that normalise with their running statistics (and do not
+        update them) while ``stage`` trains their weights.
+
+        Stage 3 with the shared PointNet (not ``no_dm``): every BatchNorm of
+        ``vae.encoder``. That PointNet reads two inputs in a stage-3 step, canonical
+        shapes (the VAE) and centred partial patches (F_geo); in training mode each call
+        would normalise by its own batch and move the running statistics twice, so F_geo
+        at inference would be normalised unlike either. Frozen, both paths are normalised
+        as at inference and as in stage 2 (where the encoder is frozen whole): by the
+        statistics of stage 1, the only stage in which the encoder sees one input. Its
+        affine weights still train. Other stages and modules: none.
+        """
+        _check_stage(stage)
+        if stage != 3 or self.geo_encoder is not None:
+            return []
+        return [m for m in self.vae.encoder.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
 
     # ------------------------------------------------------------------ forward
 
@@ -227,19 +251,20 @@ class CassNet(nn.Module):
         """Training forward: the losses of a stage.
 
         Stage 1: ``loss = cass``, L_CASS = ``cd_3d + cd_rgbd + kl_weight * kl +
-        box_weight * box`` (with ``no_bm``: ``cd_3d + kl_weight * kl + box_weight * box +
-        code_weight * code_l2``). Stage 2:
+        box_weight * box`` (with ``no_bm`` the same sum plus ``code_weight * code_l2``, the
+        two halves decoded apart). Stage 2:
         ``loss = pose``. Stage 3: ``loss = cass + pose_weight * pose``.
 
         ``cd_3d``: Chamfer (m^2) between ``shapes`` and their reconstruction (0 without
         shapes); ``cd_rgbd``: between the reconstruction from the RGB-D code and
-        ``model_points`` (0 without the RGB-D half; a diagnostic only with ``no_bm``);
+        ``model_points`` (0 without the RGB-D half);
         ``kl``: KL of the mixed batch's posteriors, summed over channels, mean over the
         B3 + B rows (only the shapes' with ``no_bm``; 0 with ``no_vae``); ``box``:
         :func:`box_extent_loss` of every trained reconstruction against its target, mean
         over the rows (m^2); ``code_l2``:
         with ``no_bm``, squared L2 distance summed over channels between the RGB-D code
-        and the detached 3D code of ``model_points``; ``pose``: mean ADD / ADD-S (m) with
+        and the 3D code of ``model_points`` (computed without gradient, in eval mode);
+        ``pose``: mean ADD / ADD-S (m) with
         ``model_points``, plus ``rot_weight * rot`` (``rot``: :func:`rotation_loss`);
         ``rot_err`` (rad, against the loss's target, so with ``flip_canonical`` the
         turned one; for symmetric rows the angle between the y axes) and
@@ -324,12 +349,18 @@ class CassNet(nn.Module):
             kl = _mixed_kl(lats)
             cass = cd_3d + cd_rgbd + cfg.kl_weight * kl + cfg.box_weight * box
             return {"cass": cass, "cd_3d": cd_3d, "cd_rgbd": cd_rgbd, "kl": kl, "box": box}
-        # no_bm: correspondence-based projection of the RGB-D code onto the 3D code
-        cd_rgbd, code_l2 = zero, zero
+        # no_bm (the paper's "w/o BM"): no mixed batch, the two halves decoded apart, and
+        # an L2 loss from the RGB-D code to the 3D encoder's code of the same instance's
+        # canonical cloud added to L_CASS. The target is computed in eval mode: the VAE's
+        # BatchNorm uses its running statistics (not those of this batch's few clouds) and
+        # does not update them, and the code is the posterior mean.
+        cd_rgbd, code_l2, box_rgbd = zero, zero, zero
         if rgbd is not None:
-            with torch.no_grad():
+            with torch.no_grad(), _eval_mode(self.vae):
                 target = self.vae(model_points).mu
-                cd_rgbd = chamfer_distance(self.decoder(rgbd.mu), model_points).mean()
+            recon_rgbd = self.decoder(rgbd.mu)
+            cd_rgbd = chamfer_distance(recon_rgbd, model_points).mean()
+            box_rgbd = box_extent_loss(recon_rgbd, model_points).mean()
             code_l2 = (rgbd.mu - target).square().sum(dim=1).mean()
         cd_3d, kl, box = zero, zero, zero
         if shape_lat is not None:
@@ -337,7 +368,10 @@ class CassNet(nn.Module):
             cd_3d = chamfer_distance(recon, shapes).mean()
             box = box_extent_loss(recon, shapes).mean()
             kl = shape_lat.kl()
-        cass = cd_3d + cfg.kl_weight * kl + cfg.box_weight * box + cfg.code_weight * code_l2
+        box = box + box_rgbd
+        cass = (
+            cd_3d + cd_rgbd + cfg.kl_weight * kl + cfg.box_weight * box + cfg.code_weight * code_l2
+        )
         return {
             "cass": cass,
             "cd_3d": cd_3d,
@@ -467,6 +501,18 @@ def _border_features(batch: dict[str, Tensor]) -> Tensor:
     check_batch(batch, ("points", "border"))
     own = batch["border"].transpose(1, 2).to(batch["points"].dtype)  # (B, 4, P)
     return torch.cat([own, own.amax(dim=2, keepdim=True).expand_as(own)], dim=1)
+
+
+@contextmanager
+def _eval_mode(module: nn.Module):
+    """``module`` and its children in eval mode inside the block, their modes restored."""
+    modes = [(m, m.training) for m in module.modules()]
+    module.eval()
+    try:
+        yield module
+    finally:
+        for m, mode in modes:
+            m.train(mode)
 
 
 def _check_stage(stage: int) -> None:

@@ -32,6 +32,7 @@ __all__ = [
     "RGBD_POOLS",
     "ROTATIONS",
     "POSE_HEADS",
+    "METHODS",
 ]
 
 TEMPLATES = ("ellipsoid", "sphere")
@@ -40,6 +41,7 @@ GEO_POOLS = (*POOLS, "mean+max")
 RGBD_POOLS = ("pool", *GEO_POOLS)
 ROTATIONS = ("quaternion", "6d")
 POSE_HEADS = ("global", "dense")
+METHODS = ("cass", "nocs")
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,16 @@ class ModelConfig:
     """Sizes, loss weights and ablation switches of :class:`cass.models.CassNet`.
 
     Attributes:
+        method: ``"cass"`` (the default: :class:`cass.models.CassNet`) or ``"nocs"``, the
+            NOCS-map baseline of Wang et al. 2019 (:class:`cass.models.NocsNet`: each
+            observed pixel's NOCS coordinates regressed from the colour crop, the pose and
+            size from a RANSAC Umeyama fit of them to the depth points). The baseline uses
+            ``pose_pho_channels``, ``cnn_dims``, ``pose_hidden``, ``num_classes``,
+            ``n_obs_points`` and the ``nocs_*`` keys; the CASS-only keys are ignored.
+        nocs_symmetry_steps: with ``method: nocs``, the turns about y over which a
+            symmetric row's loss takes its minimum (NOCS uses 6).
+        nocs_ransac_iterations: RANSAC hypotheses of the baseline's Umeyama fit (NOCS 128,
+            :func:`cass.geometry.alignment.ransac_umeyama`).
         latent_dim: N, the CASS code length and the width of F_vf, F_pho and F_geo
             (paper 1024).
         n_points: M, points of a canonical cloud: the decoder's output and the expected
@@ -55,7 +67,12 @@ class ModelConfig:
         pho_channels: per-pixel colour feature channels of the RGB-D encoder's CNN
             (release 32).
         pose_pho_channels: per-pixel channels of the pose branch's separate CNN before it
-            is averaged over the object's pixels and projected to N.
+            is averaged over the object's pixels and projected to N (the paper: N per
+            pixel, averaged, no projection; see ``pho_project``).
+        pho_project: project the averaged per-pixel colour feature to N with a linear layer
+            (true, every preset before the paper's); false gives the paper's F_pho, the
+            plain average of N-channel pixels, and needs ``pose_pho_channels ==
+            latent_dim``.
         cnn_dims: widths of the photometric encoder-decoder at full resolution, 1/2, 1/4,
             ... ; ``len(cnn_dims) - 1`` stride-2 stages, so crops are padded to a multiple
             of ``2 ** (len(cnn_dims) - 1)``.
@@ -154,19 +171,34 @@ class ModelConfig:
             docs/results.md, Design choices).
         flip_categories: the categories ``flip_canonical`` turns, a comma list of names
             (default: those with ``flips``, bottle, can and mug).
-        code_weight: weight of the L2 code loss that replaces batch mixing with ``no_bm``.
+        code_weight: weight of the L2 code loss that ``no_bm`` adds to L_CASS.
         no_cass: Table 3 "w/o CASS": the pose head sees [F_pho, F_geo] only (2N).
-        no_dm: "w/o DM": F_geo from a separate PointNet, not the VAE's shared encoder.
+        no_dm: "w/o DM": F_geo from a separate PointNet, not the VAE's shared encoder. A
+            separate PointNet has no loss but the pose loss, so it is trained with the
+            other pose-dependent feature extractors (stage 2: F_pho's CNN, the pose head
+            and it; stage 3: everything), where the shared one is trained by the VAE in
+            stage 1, frozen in stage 2 and fine-tuned in stage 3. Everything else is the
+            full model's: the stage lengths, learning rates, data, seed, which other modules
+            each stage freezes, the losses. What the ablation removes is therefore the
+            weight sharing and everything it brings: F_geo drawn from the VAE's
+            distribution, and F_geo's weights learnt from canonical shapes before any pose.
         no_vae: "w/o VAE": plain auto-encoders, no sampling, no KL.
-        no_bm: "w/o BM": no batch mixing; the RGB-D encoder regresses the (detached) 3D
-            encoder's code of ``model_points`` with an L2 loss, the VAE sees shapes only.
+        no_bm: "w/o BM": no batch mixing; the two halves of a stage-1 batch are decoded
+            apart (shapes by the VAE, views by the RGB-D encoder), and the RGB-D encoder's
+            code is pulled to the 3D encoder's code of the same instance's ``model_points``
+            (computed without gradient in eval mode) by an L2 loss added to L_CASS, beside
+            its own reconstruction loss, as the paper adds it.
     """
 
+    method: str = "cass"
+    nocs_symmetry_steps: int = 6
+    nocs_ransac_iterations: int = 128
     latent_dim: int = 1024
     n_points: int = 500
     n_obs_points: int = 500
     pho_channels: int = 32
     pose_pho_channels: int = 128
+    pho_project: bool = True
     cnn_dims: tuple[int, ...] = (32, 64, 128, 256)
     pointnet_dims: tuple[int, ...] = (64, 128, 256, 512)
     pool: str = "mean"
@@ -232,7 +264,14 @@ class ModelConfig:
                 f"model config key 'flip_categories': unknown categories {unknown}; expected "
                 f"names among {sorted(names)}, comma-separated"
             )
+        if not self.pho_project and self.pose_pho_channels != self.latent_dim:
+            raise InputError(
+                "model config key 'pho_project': false averages the pixels' features into "
+                f"F_pho as they are, so pose_pho_channels must equal latent_dim "
+                f"({self.latent_dim}), got {self.pose_pho_channels}"
+            )
         for name, allowed in (
+            ("method", METHODS),
             ("pool", POOLS),
             ("rgbd_pool", RGBD_POOLS),
             ("geo_pool", GEO_POOLS),
@@ -393,12 +432,18 @@ PRESETS: dict[str, dict[str, Any]] = {
         "rotation": "6d",
         "box_weight": 1.0,
     },
+    # the paper's losses and sizes (docs/reproduction.md lists what still differs): KL
+    # summed with the two Chamfer terms (kl_weight 1), no rotation term, F_pho the average
+    # of N-channel pixel features
     "paper": {
         "latent_dim": 1024,
         "n_points": 500,
         "n_obs_points": 500,
         "pho_channels": 32,
-        "pose_pho_channels": 128,
+        "pose_pho_channels": 1024,
+        "pho_project": False,
+        "kl_weight": 1.0,
+        "rot_weight": 0.0,
         "cnn_dims": [32, 64, 128, 256],
         "pointnet_dims": [64, 128, 256, 512],
         "decoder_hidden": 512,

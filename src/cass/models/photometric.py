@@ -221,21 +221,31 @@ class PhotometricFeature(nn.Module):
     """F_pho: a separate :class:`PhotometricCNN`, averaged over the object's pixels, to N.
 
     The average runs over the ``P`` chosen pixels (``choose``; a pixel chosen twice counts
-    twice), then a linear layer projects the ``C`` channels to N.
+    twice), then a linear layer projects the ``C`` channels to N (``project``; without it,
+    the paper's form, ``C`` must be N).
 
     Args:
         latent_dim: N.
         channels: C, per-pixel channels of the CNN.
         widths: the CNN's widths (see :class:`PhotometricCNN`).
+        project: the linear layer to N (otherwise the average is F_pho).
 
     Shapes:
         ``forward(rgb, choose)``: ``(B, 3, H, W)``, ``(B, P)`` -> ``(B, N)``.
     """
 
-    def __init__(self, latent_dim: int, channels: int, widths: Sequence[int]) -> None:
+    def __init__(
+        self, latent_dim: int, channels: int, widths: Sequence[int], project: bool = True
+    ) -> None:
         super().__init__()
+        if not project and channels != latent_dim:
+            raise InputError(
+                f"PhotometricFeature: without a projection the {channels} pixel channels "
+                f"must equal latent_dim={latent_dim}"
+            )
         self.cnn = PhotometricCNN(channels, widths)
-        self.proj = nn.Linear(channels, latent_dim)
+        # project=False: the paper's F_pho, the average of N-channel pixel features
+        self.proj = nn.Linear(channels, latent_dim) if project else nn.Identity()
 
     def forward(self, rgb: Tensor, choose: Tensor) -> Tensor:
         """Photometric pose feature.
