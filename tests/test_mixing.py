@@ -222,3 +222,37 @@ def test_repeated_items_draw_chosen_items_more_often_with_fresh_seeds():
         RepeatedItems(Keyed(3), [1, 1])
     with pytest.raises(IndexError):
         view[(7, 0)]
+
+
+def test_random_mixing_varies_the_split_covers_both_streams_and_resumes():
+    from cass.datasets import mixing
+
+    sampler = MixedBatchSampler(13, 11, 8, 4, seed=3, mixing="random")
+    counts = [sampler.rgbd_count(i) for i in range(400)]
+    assert len(set(counts)) > 3 and 0 <= min(counts) and max(counts) <= 8
+    assert abs(sum(counts) / len(counts) - 4) < 0.5  # places are instances with p = 4 / 8
+    # the streams advance by exactly what each batch took, so each epoch is a permutation
+    batches = [sampler.batch(i) for i in range(40)]
+    rgbd = [k for b in batches for k in b if k[0] != SHAPE]
+    shapes = [k for b in batches for k in b if k[0] == SHAPE]
+    assert len(rgbd) + len(shapes) == 40 * 8
+    assert sorted(i for _, i, _ in rgbd[:13]) == list(range(13))
+    assert sorted(i for _, i, _ in shapes[:11]) == list(range(11))
+    # a chunk boundary does not break the prefix sums
+    far = mixing._COUNT_CHUNK + 5
+    assert sampler.rgbd_start(far) == sum(sampler.rgbd_count(i) for i in range(far))
+    # a resumed loader continues with the batches of an uninterrupted one
+    a = MixedBatchLoader(Keyed(13), Keyed(11, shape=True), 8, 4, seed=3, mixing="random")
+    seq = [next(a) for _ in range(6)]
+    b = MixedBatchLoader(Keyed(13), Keyed(11, shape=True), 8, 4, seed=3, mixing="random")
+    for _ in range(3):
+        next(b)
+    c = MixedBatchLoader(Keyed(13), Keyed(11, shape=True), 8, 4, seed=3, mixing="random")
+    c.load_state_dict(b.state_dict())
+    for want in seq[3:]:
+        got = next(c)
+        assert keys(got) == keys(want) if "key" in want else "key" not in got
+    with pytest.raises(InputError, match="fixed"):
+        c.load_state_dict({**b.state_dict(), "mixing": "fixed"})
+    with pytest.raises(InputError, match="mixing"):
+        MixedBatchSampler(13, 11, 8, 4, mixing="sometimes")

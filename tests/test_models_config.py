@@ -14,10 +14,15 @@ def test_defaults_are_the_paper_settings():
     assert cfg.pointnet_dims == (64, 128, 256, 512) and cfg.num_classes == 6
     # the paper preset is the defaults' sizes with the paper's losses and F_pho
     paper = ModelConfig.paper()
-    assert paper.replace(
-        pose_pho_channels=cfg.pose_pho_channels, pho_project=True, kl_weight=cfg.kl_weight,
-        rot_weight=cfg.rot_weight,
-    ) == cfg
+    assert (
+        paper.replace(
+            pose_pho_channels=cfg.pose_pho_channels,
+            pho_project=True,
+            kl_weight=cfg.kl_weight,
+            rot_weight=cfg.rot_weight,
+        )
+        == cfg
+    )
     assert paper.kl_weight == 1.0 and paper.rot_weight == 0.0 and not paper.pho_project
     assert paper.pose_pho_channels == paper.latent_dim and paper.method == "cass"
     assert cfg.feature_dims == 3 * 1024

@@ -50,7 +50,9 @@ def test_no_bm_loss_trains_the_rgbd_encoder_by_its_reconstruction_too():
     b = example_batch(net.cfg, 3, 0, 32, seed=2)
     out = net(b, 1)
     assert out["cd_rgbd"] > 0
-    torch.testing.assert_close(out["loss"].detach(), out["cd_rgbd"] + net.cfg.box_weight * out["box"])
+    torch.testing.assert_close(
+        out["loss"].detach(), out["cd_rgbd"] + net.cfg.box_weight * out["box"]
+    )
     out["loss"].backward()
     grads = [p.grad for p in net.rgbd_encoder.parameters() if p.requires_grad]
     assert any(g is not None and g.abs().sum() > 0 for g in grads)

@@ -565,3 +565,60 @@ def test_category_repeat_draws_chosen_categories_more_often(data, tmp_path):
     # a bad spec is refused with the config, before any data is read
     with pytest.raises(InputError, match="data.category_repeat"):
         load_config(CONFIGS / "tiny.yaml", ["data.category_repeat=cup:2"])
+
+
+def test_paper_preset_is_the_papers_recipe_and_serves_the_pose_stages_8_views():
+    from cass.training import build_model
+    from cass.training.distributed import DistInfo
+    from cass.training.loaders import StageLoaders
+
+    cfg = load_config(CONFIGS / "paper.yaml")
+    assert cfg.optim.lr == 1e-4 and cfg.optim.stage3_lr_scale == 1.0
+    assert cfg.data.mixing == "random" and cfg.data.pose_batch == 8
+    _, mcfg = build_model(cfg)
+    assert mcfg["kl_weight"] == 1.0 and mcfg["rot_weight"] == 0.0 and not mcfg["pho_project"]
+    loaders = StageLoaders(cfg, mcfg, instances=None, info=DistInfo())
+    assert loaders.plan(1) == ("mixed", 4, 4, "random")
+    assert loaders.plan(2) == ("pose2", 8, 0, "fixed")  # no shapes loaded to be ignored
+    assert loaders.plan(3) == ("pose3", 8, 4, "fixed")
+    cpu = load_config(CONFIGS / "cpu_dense.yaml")  # the presets before it keep one loader
+    _, cpu_model = build_model(cpu)
+    plans = {StageLoaders(cpu, cpu_model, None, DistInfo()).plan(s)[0] for s in (1, 2, 3)}
+    assert plans == {"mixed"}
+    with pytest.raises(InputError, match="pose_batch"):
+        load_config(CONFIGS / "tiny.yaml", ["data.mixing=random"])
+
+
+def test_pose_stage_batches_hold_pose_batch_views_and_a_paper_style_run_resumes(data, tmp_path):
+    from cass.training.loaders import StageLoaders
+
+    overrides = ["data.mixing=random", "data.pose_batch=3"]
+    seen = {}
+    real_for_stage = StageLoaders.for_stage
+
+    def spy(self, stage):
+        loader = real_for_stage(self, stage)
+        if stage not in seen:
+            b = next(iter([loader.items[k] for k in loader.batch_keys(0)]), None)
+            seen[stage] = (loader.sampler.rgbd_per_batch, loader.sampler.shapes_per_batch, b)
+        return loader
+
+    StageLoaders.for_stage = spy
+    try:
+        straight = tmp_path / "straight"
+        train(tiny(data, *overrides), straight, progress=False)
+    finally:
+        StageLoaders.for_stage = real_for_stage
+    assert seen[2][:2] == (3, 0) and seen[3][:2] == (3, 2)  # tiny: batch 4, 2 views
+
+    def kill(step):
+        if step == 9:
+            raise KeyboardInterrupt
+
+    broken = tmp_path / "broken"
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(data, *overrides), broken, progress=False, step_hook=kill)
+    train(tiny(data, *overrides), broken, resume=True, progress=False)
+    a, b = state(straight / "model.pt"), state(broken / "model.pt")
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)

@@ -2,9 +2,13 @@
 
 The CASS paper trains its first stage with a "mixed batch of size 8 which randomly mixes
 the training data of RGBD encoding and 3D encoding": the VAE's two encoders see both
-modalities in each step, which matches their feature distributions. Here every batch holds
-``rgbd_per_batch`` instances and ``batch_size - rgbd_per_batch`` shapes (a fixed split, so
-both halves always batch; which instances and which shapes is random).
+modalities in each step, which matches their feature distributions. With ``mixing="fixed"``
+(the default) every batch holds ``rgbd_per_batch`` instances and ``batch_size -
+rgbd_per_batch`` shapes (a fixed split, so both halves always batch; which instances and
+which shapes is random). With ``mixing="random"`` (the paper's) each of the ``batch_size``
+places is an instance with probability ``rgbd_per_batch / batch_size`` and a shape
+otherwise, so a batch may hold one half only; the counts are a seeded function of the
+iteration (:meth:`MixedBatchSampler.rgbd_count`).
 
 Each half is drawn from its own endless stream: epoch ``e`` of a stream is a permutation of
 its dataset seeded by ``(seed, stream, e)``, sharded like ``DistributedSampler`` (padded to a
@@ -42,6 +46,9 @@ __all__ = [
 
 RGBD, SHAPE = "rgbd", "shape"
 _STREAM_ID = {RGBD: 0, SHAPE: 1}
+MIXINGS = ("fixed", "random")
+# random mixing draws the batches' instance counts in seeded chunks of this many iterations
+_COUNT_CHUNK = 4096
 
 
 def epoch_seed(seed: int, stream: str, epoch: int) -> int:
@@ -102,6 +109,8 @@ class MixedBatchSampler:
         world_size: number of ranks.
         start: first iteration to yield.
         iterations: stop before this iteration (``None``: never stop).
+        mixing: ``"fixed"`` (``rgbd_per_batch`` instances in every batch) or ``"random"``
+            (each place an instance with probability ``rgbd_per_batch / batch_size``).
 
     Yields:
         lists of keys ``(stream, index, epoch_seed)`` with ``stream`` :data:`RGBD` or
@@ -120,7 +129,13 @@ class MixedBatchSampler:
         world_size: int = 1,
         start: int = 0,
         iterations: int | None = None,
+        mixing: str = "fixed",
     ):
+        if mixing not in MIXINGS:
+            raise InputError(f"mixing={mixing!r}: expected one of {list(MIXINGS)}")
+        self.mixing = mixing
+        self._chunk_counts: dict[int, np.ndarray] = {}
+        self._chunk_starts: list[int] = [0]  # instances before each chunk
         self.batch_size = _check_int("batch_size", batch_size, 1)
         b = self.batch_size // 2 if rgbd_per_batch is None else rgbd_per_batch
         self.rgbd_per_batch = _check_int("rgbd_per_batch", b, 0)
@@ -138,6 +153,10 @@ class MixedBatchSampler:
         self.n_shapes = _check_int("n_shapes", n_shapes, 0)
         if self.rgbd_per_batch and not self.n_instances:
             raise InputError("the instance dataset is empty but rgbd_per_batch > 0")
+        if mixing == "random" and not (self.n_instances and self.n_shapes):
+            raise InputError(
+                "mixing='random' draws instances and shapes: both datasets must be non-empty"
+            )
         if self.shapes_per_batch and not self.n_shapes:
             raise InputError(
                 f"no shapes to fill {self.shapes_per_batch} places per batch: give a shape "
@@ -149,19 +168,49 @@ class MixedBatchSampler:
         self.rgbd = _Stream(RGBD, self.n_instances, *args)
         self.shape = _Stream(SHAPE, self.n_shapes, *args)
 
+    def _counts(self, chunk: int) -> np.ndarray:
+        """The instance counts of the batches of one chunk of iterations (random mixing)."""
+        if chunk not in self._chunk_counts:
+            rng = np.random.default_rng([self.seed, 11, chunk])
+            p = self.rgbd_per_batch / self.batch_size
+            self._chunk_counts[chunk] = rng.binomial(self.batch_size, p, _COUNT_CHUNK)
+            if len(self._chunk_counts) > 4:
+                self._chunk_counts.pop(next(iter(self._chunk_counts)))
+        return self._chunk_counts[chunk]
+
+    def rgbd_count(self, iteration: int) -> int:
+        """Instances in batch ``iteration`` (the rest of its ``batch_size`` are shapes)."""
+        if self.mixing == "fixed":
+            return self.rgbd_per_batch
+        chunk, k = divmod(iteration, _COUNT_CHUNK)
+        return int(self._counts(chunk)[k])
+
+    def rgbd_start(self, iteration: int) -> int:
+        """Instances drawn before batch ``iteration`` (its position in the instance stream)."""
+        if self.mixing == "fixed":
+            return iteration * self.rgbd_per_batch
+        chunk, k = divmod(iteration, _COUNT_CHUNK)
+        while len(self._chunk_starts) <= chunk:  # totals of the chunks before, once each
+            c = len(self._chunk_starts) - 1
+            self._chunk_starts.append(self._chunk_starts[-1] + int(self._counts(c).sum()))
+        return self._chunk_starts[chunk] + int(self._counts(chunk)[:k].sum())
+
     def batch(self, iteration: int) -> list[tuple[str, int, int]]:
         """The keys of batch ``iteration`` (instances first)."""
-        bi, bs = self.rgbd_per_batch, self.shapes_per_batch
-        return self.rgbd.keys(iteration * bi, bi) + self.shape.keys(iteration * bs, bs)
+        i0, bi = self.rgbd_start(iteration), self.rgbd_count(iteration)
+        s0, bs = iteration * self.batch_size - i0, self.batch_size - bi
+        if self.mixing == "fixed":
+            s0, bs = iteration * self.shapes_per_batch, self.shapes_per_batch
+        return self.rgbd.keys(i0, bi) + self.shape.keys(s0, bs)
 
     def positions(self, iteration: int) -> dict[str, int]:
         """Epoch and offset of each stream at the start of batch ``iteration``."""
+        i0 = self.rgbd_start(iteration)
+        s0 = iteration * (self.batch_size if self.mixing == "random" else self.shapes_per_batch)
+        s0 -= i0 if self.mixing == "random" else 0
         out = {}
-        for name, stream, b in (
-            ("instance", self.rgbd, self.rgbd_per_batch),
-            ("shape", self.shape, self.shapes_per_batch),
-        ):
-            e, p = stream.position(iteration * b) if stream.per_rank else (0, 0)
+        for name, stream, g in (("instance", self.rgbd, i0), ("shape", self.shape, s0)):
+            e, p = stream.position(g) if stream.per_rank else (0, 0)
             out[f"{name}_epoch"], out[f"{name}_position"] = e, p
         return out
 
@@ -247,6 +296,7 @@ class MixedBatchLoader:
         prefetch_factor: batches prefetched per worker.
         iterations: stop after this many batches in all (``None``: endless).
         start_iteration: the first batch (prefer :meth:`load_state_dict` to resume).
+        mixing: ``"fixed"`` or ``"random"`` (see the module doc).
 
     ``next(loader)`` gives a dict (``S`` crop, ``P`` points, ``M`` model points)::
 
@@ -276,6 +326,7 @@ class MixedBatchLoader:
         prefetch_factor: int = 2,
         iterations: int | None = None,
         start_iteration: int = 0,
+        mixing: str = "fixed",
     ):
         self.items = MixedItems(instances, shapes)
         self.num_workers = _check_int("num_workers", num_workers, 0)
@@ -296,6 +347,7 @@ class MixedBatchLoader:
             world_size=world_size,
             start=start_iteration,
             iterations=iterations,
+            mixing=mixing,
         )
         self._iteration = self.sampler.start
         self._it = None
@@ -320,6 +372,7 @@ class MixedBatchLoader:
             world_size=s.world_size,
             start=self._iteration,
             iterations=s.iterations,
+            mixing=s.mixing,
         )
         kwargs = {}
         if self.num_workers:
@@ -389,6 +442,7 @@ class MixedBatchLoader:
             "seed": s.seed,
             "batch_size": s.batch_size,
             "rgbd_per_batch": s.rgbd_per_batch,
+            "mixing": s.mixing,
             "n_instances": s.n_instances,
             "n_shapes": s.n_shapes,
             "world_size": s.world_size,
@@ -407,9 +461,11 @@ class MixedBatchLoader:
             "seed": s.seed,
             "batch_size": s.batch_size,
             "rgbd_per_batch": s.rgbd_per_batch,
+            "mixing": s.mixing,
             "n_instances": s.n_instances,
             "n_shapes": s.n_shapes,
         }
+        state = {"mixing": "fixed", **state}  # states saved before random mixing
         if "iteration" not in state:
             raise InputError(f"loader state: no 'iteration' key (keys: {sorted(state)})")
         diff = {k: (state.get(k), v) for k, v in mine.items() if state.get(k) != v}

@@ -243,7 +243,9 @@ class CassNet(nn.Module):
         _check_stage(stage)
         if stage != 3 or self.geo_encoder is not None:
             return []
-        return [m for m in self.vae.encoder.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+        return [
+            m for m in self.vae.encoder.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)
+        ]
 
     # ------------------------------------------------------------------ forward
 

@@ -68,13 +68,29 @@ class DataConfig:
     crop_size: int = 128
     shapes_per_category: int = 200  # canonical training shapes (train-split seeds)
     rgbd_per_batch: int = 4  # the rest of the batch are canonical 3D shapes
+    # stage 1's mix: "fixed" (rgbd_per_batch instances in every batch) or "random" (each
+    # place an instance with probability rgbd_per_batch / batch_size, the paper's)
+    mixing: str = "fixed"
+    # instances per step in stages 2 and 3 (0: stage 1's loader serves every stage, its
+    # shapes unused in stage 2); stage 3 adds batch_size - rgbd_per_batch shapes for L_CASS
+    pose_batch: int = 0
     lying_repeat: int = 1  # draw instances lying on their side this many times per epoch
     category_repeat: str = ""  # e.g. "camera:2,mug:2": those categories' instances drawn 2x
     augment: bool = True  # master switch; the `augment` section picks the transforms
     num_workers: int = 0
     val_instances: int = 200  # instances scored at each validation (0: all)
 
-    def __post_init__(self) -> None:  # bad repeats fail here, before any data is read
+    def __post_init__(self) -> None:  # bad values fail here, before any data is read
+        if self.mixing not in ("fixed", "random"):
+            raise InputError(f"config data.mixing={self.mixing!r}: expected 'fixed' or 'random'")
+        p = self.pose_batch
+        if isinstance(p, bool) or not isinstance(p, int) or p < 0:
+            raise InputError(f"config data.pose_batch={p!r}: expected an integer >= 0")
+        if self.mixing == "random" and p == 0:
+            raise InputError(
+                "config data.mixing=random: a random batch may hold no instance, so the pose "
+                "stages need their own loader; set data.pose_batch (the paper: 8)"
+            )
         r = self.lying_repeat
         if isinstance(r, bool) or not isinstance(r, int) or r < 1:
             raise InputError(f"config data.lying_repeat={r!r}: expected an integer >= 1")

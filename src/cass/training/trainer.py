@@ -165,28 +165,15 @@ def oversample(
     return view
 
 
-def _build_loader(cfg: TrainConfig, model_config: dict, info: distributed.DistInfo):
-    from cass.datasets.mixing import MixedBatchLoader
-    from cass.datasets.shape_set import ShapeCloudDataset
+def _build_loaders(cfg: TrainConfig, model_config: dict, info: distributed.DistInfo):
+    from cass.training.loaders import StageLoaders
 
     d = cfg.data
     augment = cfg.augment if d.augment else None
     instances = build_instances(cfg, model_config, d.train_split, augment, info)
     cats = [c.name for c in resolve(d.categories)]
     instances = oversample(instances, d.lying_repeat, d.category_repeat, cats, info)
-    shapes = ShapeCloudDataset(
-        cats, split="train", n_per_category=d.shapes_per_category, m=model_config["n_points"]
-    )
-    return MixedBatchLoader(
-        instances,
-        shapes,
-        batch_size=cfg.schedule.batch_size,
-        rgbd_per_batch=d.rgbd_per_batch,
-        seed=cfg.seed,
-        rank=info.rank,
-        world_size=info.world_size,
-        num_workers=d.num_workers,
-    )
+    return StageLoaders(cfg, model_config, instances, info)
 
 
 class _Run:
@@ -356,7 +343,7 @@ def train(
             )
         run.init, run.init_skip = str(init), list(init_skip)
     net.to(device)
-    loader = _build_loader(cfg, model_config, info)
+    loaders = _build_loaders(cfg, model_config, info)
     if info.is_main:
         import yaml
 
@@ -369,7 +356,7 @@ def train(
         net.load_state_dict(ckpt["model"])
         start_stage, start_iter, run.step = ckpt["stage"], ckpt["iteration"], ckpt["step"]
         run.init, run.init_skip = ckpt.get("init"), list(ckpt.get("init_skip", []))
-        loader.load_state_dict(ckpt["loader"])
+        loaders.for_stage(start_stage).load_state_dict(ckpt["loader"])
         run.log.truncate(run.step)
 
     use_amp = cfg.amp and device.type == "cuda"
@@ -380,6 +367,7 @@ def train(
         if stage < start_stage or total <= 0:
             continue
         net.set_stage(stage)
+        loader = loaders.for_stage(stage)
         model = net
         if info.enabled:
             model = torch.nn.parallel.DistributedDataParallel(
@@ -444,6 +432,7 @@ def train(
             if step_hook is not None:
                 step_hook(run.step)
         bar.close()
+        loader.close()  # its workers; a later next() restarts them where it stopped
         spread = distributed.parameter_spread(net, info)  # every rank takes part
         if info.enabled:
             run.log.add(stage, total, run.step, {"dist/param_spread": spread})
@@ -478,6 +467,6 @@ def train(
                 "init_skip": run.init_skip,
             },
         )
-    loader.close()
+    loaders.close()
     distributed.shutdown()
     return {"step": run.step, "last": {k: v for k, v in last.items() if math.isfinite(v)}}
