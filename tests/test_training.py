@@ -622,3 +622,38 @@ def test_pose_stage_batches_hold_pose_batch_views_and_a_paper_style_run_resumes(
     a, b = state(straight / "model.pt"), state(broken / "model.pt")
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+
+
+def test_nocs_baseline_trains_and_is_scored_by_the_estimator_and_the_evaluator(data, tmp_path):
+    import json
+
+    from cass.cli import main
+    from cass.training.validate import evaluate_checkpoint
+
+    out = tmp_path / "nocs"
+    result = train(tiny(data, "model.method=nocs"), out, progress=False)
+    assert result["step"] == 16 and "nocs" in result["last"]
+    ckpt = load_checkpoint(out / "model.pt")
+    assert ckpt["model_config"]["method"] == "nocs"
+    report = evaluate_checkpoint(out / "model.pt", data, "val", tmp_path / "eval", device="cpu")
+    assert report.frames == 2
+    paper = ["--refine", "none", "--shape", "network", "--score", "detection"]
+    paper += ["--table", "none", "--box", "recon"]
+    for name, steps in (("default", []), ("paper", paper)):
+        args = ["infer", str(data), "--split", "val", "--checkpoint", str(out / "model.pt")]
+        args += ["--segmenter", "gt", "--out", str(tmp_path / name), "--overlays", "0"]
+        assert main([*args, *steps, "--device", "cpu"]) == 0, name
+        assert (
+            main(
+                [
+                    "evaluate",
+                    str(tmp_path / name / "results"),
+                    "--quiet",
+                    "--json",
+                    str(tmp_path / f"{name}.json"),
+                ]
+            )
+            == 0
+        )
+        metrics = json.loads((tmp_path / f"{name}.json").read_text())["metrics"]
+        assert "mean" in metrics

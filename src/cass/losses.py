@@ -20,6 +20,8 @@ __all__ = [
     "box_extent_loss",
     "chamfer_distance",
     "kl_divergence",
+    "nocs_map_loss",
+    "nocs_targets",
     "pose_loss",
     "quaternion_to_matrix",
     "rotation_6d_to_matrix",
@@ -199,6 +201,70 @@ def pose_loss(
     nearest = torch.gather(gt, 1, nn_idx.unsqueeze(-1).expand(-1, -1, 3))
     adds = _safe_norm(pred - nearest).mean(dim=1)
     return torch.where(sym, adds, add)
+
+
+def nocs_targets(points: Tensor, R: Tensor, t: Tensor, size: Tensor) -> Tensor:
+    """The NOCS coordinates of observed points under their ground-truth pose.
+
+    ``x = R^T (p - t) / |size|``: the point in the object frame (centred on its tight
+    box), divided by the box diagonal, so the object spans ``[-0.5, 0.5]`` at most (NOCS
+    adds 0.5; NOCS.md).
+
+    Args:
+        points: ``(B, P, 3)`` observed points, camera frame, metres.
+        R: ``(B, 3, 3)`` object-to-camera rotations; t: ``(B, 3)`` translations, metres.
+        size: ``(B, 3)`` tight box extents, metres.
+
+    Returns:
+        ``(B, P, 3)`` NOCS coordinates.
+    """
+    _check_cloud(points, "nocs_targets points")
+    diag = size.norm(dim=1).clamp_min(1e-9)
+    local = (points - t.unsqueeze(1)) @ R  # R^T (p - t), row vectors
+    return local / diag[:, None, None]
+
+
+def nocs_map_loss(pred: Tensor, target: Tensor, symmetric: Tensor, steps: int = 6) -> Tensor:
+    """NOCS's coordinate loss, per instance: soft L1 (smooth L1, threshold 0.1), mean over
+    points and axes; for symmetric rows the least over ``steps`` turns of the target about
+    the y axis by ``2 pi k / steps`` (NOCS uses 6 for its symmetric categories).
+
+    Args:
+        pred: ``(B, P, 3)`` predicted NOCS coordinates.
+        target: ``(B, P, 3)`` their targets (:func:`nocs_targets`).
+        symmetric: ``(B,)`` bool.
+        steps: turns tried for symmetric rows (>= 1).
+
+    Returns:
+        ``(B,)`` losses.
+    """
+    _check_cloud_pair(pred, target, "nocs_map_loss")
+    if pred.shape != target.shape:
+        raise InputError(
+            f"nocs_map_loss: expected pred and target of one shape, got {tuple(pred.shape)} "
+            f"and {tuple(target.shape)}"
+        )
+    if steps < 1:
+        raise InputError(f"nocs_map_loss steps: expected >= 1, got {steps}")
+    with _no_autocast(pred):
+        pred, target = _full_precision(pred, target)
+        angles = torch.arange(steps, dtype=pred.dtype, device=pred.device) * (2 * torch.pi / steps)
+        c, s = torch.cos(angles), torch.sin(angles)
+        zero, one = torch.zeros_like(c), torch.ones_like(c)
+        Ry = torch.stack(
+            [
+                torch.stack([c, zero, s], -1),
+                torch.stack([zero, one, zero], -1),
+                torch.stack([-s, zero, c], -1),
+            ],
+            -2,
+        )  # (K, 3, 3)
+        turned = torch.einsum("kij,bpj->bkpi", Ry, target)  # (B, K, P, 3)
+        per = torch.nn.functional.smooth_l1_loss(
+            pred.unsqueeze(1).expand_as(turned), turned, beta=0.1, reduction="none"
+        ).mean(dim=(2, 3))  # (B, K)
+    sym = symmetric.to(torch.bool)
+    return torch.where(sym, per.min(dim=1).values, per[:, 0])
 
 
 def rotation_loss(R_pred: Tensor, R_gt: Tensor, symmetric: Tensor) -> Tensor:

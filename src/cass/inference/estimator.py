@@ -137,6 +137,8 @@ class Estimator:
             pipeline = pipeline.replace(refine=self.auto_refine)
         if pipeline.shape == "auto":
             pipeline = pipeline.replace(shape=auto_shape(self.categories))
+        if not hasattr(self.net, "decoder"):  # the NOCS baseline: no shape space to fit in
+            pipeline = pipeline.replace(shape="network")
         if pipeline.table != "snap":
             pipeline = pipeline.replace(ends="depth")  # only the snap chooses ends: no network
         elif pipeline.ends == "auto":
@@ -168,7 +170,7 @@ class Estimator:
         Raises:
             InputError: missing or foreign file, or other categories than asked.
         """
-        from cass.models import CassNet, ModelConfig
+        from cass.models import ModelConfig, build_net
         from cass.training.checkpoint import load_checkpoint
 
         if path is None:
@@ -186,7 +188,7 @@ class Estimator:
                 raise InputError(f"checkpoint {path} was made for categories {cats}, not {asked}")
         try:
             mcfg = ModelConfig.from_dict(ckpt["model_config"])
-            net = CassNet(mcfg)
+            net = build_net(mcfg)
             net.load_state_dict(ckpt["model"])
         except (InputError, RuntimeError, TypeError) as exc:
             raise InputError(
@@ -299,7 +301,12 @@ class Estimator:
         objects = []
         for j, (det, item) in enumerate(zip(dets, items, strict=True)):
             R = out["R"][j].astype(np.float64)
-            t_box, size, recon = center_on_box(R, out["t"][j].astype(np.float64), out["recon"][j])
+            if "box_centred" in out and bool(out["box_centred"][j]):  # the NOCS baseline
+                t_box, size, recon = out["t"][j].astype(np.float64), out["size"][j], out["recon"][j]
+            else:
+                t_box, size, recon = center_on_box(
+                    R, out["t"][j].astype(np.float64), out["recon"][j]
+                )
             confidence = float(out["confidence"][j])
             obj = ObjectEstimate(
                 class_id=det.class_id,
@@ -420,7 +427,8 @@ class Estimator:
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
         batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
         out = self.net.predict(batch)
-        return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "code", "confidence")}
+        keys = ("R", "t", "recon", "code", "confidence", "size", "box_centred")
+        return {k: out[k].float().cpu().numpy() for k in keys if k in out}
 
 
 def _observed_points(depth, K, mask, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -4,6 +4,7 @@ Public API::
 
     ModelConfig, PRESETS                      configuration and presets (tiny, cpu, paper)
     CassNet, count_parameters                 the assembled network
+    NocsNet, build_net                        the NOCS-map baseline; a config's network
     PointNetEncoder, FoldingDecoder, PhotometricCNN, PhotometricFeature,
     RGBDEncoder, ShapeVAE, LatentHead, Latent, PoseHead, PoseOutput,
     DensePoseHead, DenseOutput, pool_votes      (one pose from the dense head's votes)
@@ -15,8 +16,10 @@ Losses are in :mod:`cass.losses`.
 from cass.models.batch import KEYS_PREDICT, KEYS_SHAPES, KEYS_STAGE, check_batch, example_batch
 from cass.models.cass_net import CassNet, count_parameters
 from cass.models.config import PRESETS, ModelConfig
+from cass.models.factory import build_net
 from cass.models.folding import FoldingDecoder, template_points
 from cass.models.photometric import PhotometricCNN, PhotometricFeature, gather_pixels
+from cass.models.nocs_net import NocsNet
 from cass.models.pointnet import PointNetEncoder
 from cass.models.pose_head import DenseOutput, DensePoseHead, PoseHead, PoseOutput
 from cass.models.rgbd_encoder import RGBDEncoder
@@ -35,6 +38,7 @@ __all__ = [
     "Latent",
     "LatentHead",
     "ModelConfig",
+    "NocsNet",
     "PhotometricCNN",
     "PhotometricFeature",
     "PointNetEncoder",
@@ -42,6 +46,7 @@ __all__ = [
     "PoseOutput",
     "RGBDEncoder",
     "ShapeVAE",
+    "build_net",
     "check_batch",
     "count_parameters",
     "example_batch",

@@ -60,13 +60,14 @@ def select_device(name: str, local_rank: int = 0) -> torch.device:
 
 
 def build_model(cfg: TrainConfig):
-    """The CassNet of the config's preset with its ``model`` overrides applied."""
-    from cass.models import CassNet, ModelConfig
+    """The network of the config's preset with its ``model`` overrides applied (a CassNet,
+    or the NOCS baseline with ``model.method=nocs``), and its config as a dict."""
+    from cass.models import ModelConfig, build_net
 
     mcfg = ModelConfig.preset(cfg.model_preset).to_dict()
     mcfg.update(cfg.model)
     model_config = ModelConfig.from_dict(mcfg)
-    return CassNet(model_config), model_config.to_dict()
+    return build_net(model_config), model_config.to_dict()
 
 
 def to_device(batch: dict, device: torch.device) -> dict:

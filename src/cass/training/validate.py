@@ -40,7 +40,8 @@ def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
         preds: matching predictions (``R`` (3,3), ``t`` (3,), ``recon`` (M,3), optional
             ``confidence``, the score, default 1); the box is the reconstruction's
             extent, centred as the Estimator does
-            (:func:`cass.geometry.boxes.center_on_box`).
+            (:func:`cass.geometry.boxes.center_on_box`), or, where ``box_centred`` is
+            true (the NOCS baseline), ``t`` and ``size`` as predicted.
 
     Returns:
         One dict per frame with the keys :mod:`cass.evaluation` reads (poses as ``[R|t]``
@@ -58,7 +59,10 @@ def predictions_to_results(items: list[dict], preds: list[dict]) -> list[dict]:
         f["gt_clouds"].append(np.asarray(item["model_points"], float))
         f["pred_class_ids"].append(cid)
         R = np.asarray(pred["R"], float)
-        t_box, size, recon = center_on_box(R, np.asarray(pred["t"], float), pred["recon"])
+        if bool(pred.get("box_centred", False)):  # the NOCS baseline's own box
+            t_box, size, recon = np.asarray(pred["t"], float), pred["size"], pred["recon"]
+        else:
+            t_box, size, recon = center_on_box(R, np.asarray(pred["t"], float), pred["recon"])
         f["pred_RTs"].append(_pose_matrix(R, t_box))
         f["pred_scales"].append(np.asarray(size, float))
         f["pred_scores"].append(float(pred.get("confidence", 1.0)))
@@ -102,7 +106,8 @@ def predict_instances(net, dataset, indices, device, batch_size: int = 16):
             out = net.predict(to_device(batch, device))
             for j, c in enumerate(chunk):
                 items.append({k: (v.numpy() if torch.is_tensor(v) else v) for k, v in c.items()})
-                preds.append({k: out[k][j].float().cpu().numpy() for k in _PREDICTED})
+                keys = [k for k in (*_PREDICTED, "box_centred") if k in out]
+                preds.append({k: out[k][j].float().cpu().numpy() for k in keys})
     return items, preds
 
 
