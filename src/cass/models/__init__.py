@@ -18,8 +18,8 @@ from cass.models.cass_net import CassNet, count_parameters
 from cass.models.config import PRESETS, ModelConfig
 from cass.models.factory import build_net
 from cass.models.folding import FoldingDecoder, template_points
-from cass.models.photometric import PhotometricCNN, PhotometricFeature, gather_pixels
 from cass.models.nocs_net import NocsNet
+from cass.models.photometric import PhotometricCNN, PhotometricFeature, gather_pixels
 from cass.models.pointnet import PointNetEncoder
 from cass.models.pose_head import DenseOutput, DensePoseHead, PoseHead, PoseOutput
 from cass.models.rgbd_encoder import RGBDEncoder
