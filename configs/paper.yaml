@@ -5,8 +5,9 @@
 # global quaternion head); stage 1's batch of 8 mixes views and shapes at random (each
 # place a view with probability 4 / 8); stages 2 and 3 train the pose on 8 views per step.
 # What still differs from the paper, and why, is listed in docs/reproduction.md:
-# - crops are resized to 192 x 192 (the paper feeds the box unresized; batching needs one
-#   size, and our renderer's 640x480 boxes have a median side near this);
+# - crops are not resized (data.resize: false) but placed in a 256 x 256 canvas of the
+#   mean colour, as a batch needs one size; the boxes larger than that (about 15% of ours
+#   at 640x480, margin included) are still resized down to it;
 # - stage 3's batch holds 4 canonical shapes beside its 8 views, so L_CASS keeps its 3D
 #   term (the paper does not say what a stage-3 batch holds);
 # - the CNNs are trained from scratch (torchvision's pretrained ResNet cannot be used here);
@@ -17,7 +18,8 @@ seed: 0
 device: auto
 amp: true
 data:
-  crop_size: 192
+  crop_size: 256
+  resize: false
   shapes_per_category: 1000
   rgbd_per_batch: 4
   mixing: random

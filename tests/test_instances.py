@@ -586,3 +586,32 @@ def test_rotations_and_tilts_from_the_cache_and_the_frames_agree(root, tmp_path,
     assert 0 < len(cans) == keep.sum()
     np.testing.assert_array_equal(cans.tilts(), tilts[keep])
     assert (cans.tilts() > 45).all()
+
+
+def test_unresized_crops_keep_the_frames_pixels_and_choose_them(root, records):
+    """``resize=False`` (the paper's crops): the box's pixels at scale 1 in the corner of the
+    canvas, the rest the mean colour; ``choose`` reads each point's own frame colour
+    exactly; a box larger than the canvas is still resized (and still chosen right)."""
+    for S in (160, 48):  # most boxes fit in 160 at 320x240, few in 48
+        ds = InstanceDataset(root, "train", cache="off", crop_size=S, n_points=100, resize=False)
+        pasted = 0
+        for i in range(len(ds)):
+            item = ds[i]
+            rec = records[item["frame"]]
+            y1, x1, y2, x2 = item["bbox"].numpy()
+            rgb = (item["rgb"].numpy().transpose(1, 2, 0) * RGB_STD + RGB_MEAN) * 255
+            if max(y2 - y1, x2 - x1) > S:
+                assert item["choose"].max() < S * S
+                continue
+            pasted += 1
+            np.testing.assert_allclose(
+                rgb[: y2 - y1, : x2 - x1], rec.color[y1:y2, x1:x2], atol=1e-3
+            )
+            np.testing.assert_allclose(
+                rgb[y2 - y1 :], 255 * RGB_MEAN * np.ones_like(rgb[y2 - y1 :]), atol=1e-3
+            )
+            uv = np.rint(project(item["points"].numpy().astype(np.float64), rec.intrinsics.K))
+            v, u = np.divmod(item["choose"].numpy(), S)
+            np.testing.assert_array_equal(v + y1, uv[:, 1].astype(int))
+            np.testing.assert_array_equal(u + x1, uv[:, 0].astype(int))
+        assert pasted > 0 if S == 160 else pasted < len(ds)

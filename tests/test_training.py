@@ -574,7 +574,7 @@ def test_paper_preset_is_the_papers_recipe_and_serves_the_pose_stages_8_views():
 
     cfg = load_config(CONFIGS / "paper.yaml")
     assert cfg.optim.lr == 1e-4 and cfg.optim.stage3_lr_scale == 1.0
-    assert cfg.data.mixing == "random" and cfg.data.pose_batch == 8
+    assert cfg.data.mixing == "random" and cfg.data.pose_batch == 8 and not cfg.data.resize
     _, mcfg = build_model(cfg)
     assert mcfg["kl_weight"] == 1.0 and mcfg["rot_weight"] == 0.0 and not mcfg["pho_project"]
     loaders = StageLoaders(cfg, mcfg, instances=None, info=DistInfo())

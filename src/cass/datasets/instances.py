@@ -76,6 +76,8 @@ class InstanceDataset(Dataset):
         min_points: instances with fewer mask pixels with depth are left out (counted in
             :attr:`skipped_few_points`).
         margin: crop enlargement on each side, fraction of the mask box's longer side.
+        resize: resize every crop to ``crop_size`` (true), or keep the frame's pixels of a box
+            that fits in it (false, the paper's unresized crops; :class:`InputSpec`).
         context: window enlargement kept by the cache (room for crop jitter).
         seed: base seed of the per-item generators.
         cache: ``"auto"`` (use a complete, up-to-date instance cache when there is one),
@@ -121,6 +123,7 @@ class InstanceDataset(Dataset):
         min_points: int = 50,
         *,
         margin: float = 0.1,
+        resize: bool = True,
         context: float = DEFAULT_CONTEXT,
         seed: int = 0,
         cache: str = "auto",
@@ -129,7 +132,7 @@ class InstanceDataset(Dataset):
         workers: int = 1,
         progress: bool = False,
     ):
-        self.spec = InputSpec(crop_size, n_points, n_model_points, margin, min_points)
+        self.spec = InputSpec(crop_size, n_points, n_model_points, margin, min_points, resize)
         if augment is True:
             augment = AugmentConfig()
         elif augment is False or augment is None:

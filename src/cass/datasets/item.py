@@ -26,7 +26,10 @@ Steps:
 4. their points, back-projected exactly as :func:`cass.geometry.projection.backproject`
    does (then moved along their rays by depth noise when augmenting);
 5. the crop resized to ``S x S`` (colour-jittered when augmenting), normalised with the
-   CASS release's mean and std; ``choose`` maps each point to its crop pixel, ``border``
+   CASS release's mean and std; or, with ``spec.resize`` false (the paper's unresized
+   crops), its pixels kept at the frame's scale in the top-left corner of an ``S x S``
+   canvas of the mean colour (a box larger than ``S`` is still resized down to ``S``:
+   items of one batch need one size); ``choose`` maps each point to its crop pixel, ``border``
    says how near its pixel is to each image edge (of the smaller image when truncating)
    (:func:`~cass.datasets.crops.border_proximity`).
 """
@@ -60,6 +63,7 @@ from cass.errors import InputError
 
 __all__ = [
     "InputSpec",
+    "paste_crop",
     "make_item",
     "truncate_window",
     "resample_points",
@@ -84,6 +88,8 @@ class InputSpec:
         n_model_points: ground-truth model points ``M``.
         margin: crop enlargement on each side, fraction of the mask box's longer side.
         min_points: fewest observed pixels an augmented sample may keep (see module doc).
+        resize: resize every crop to ``S x S`` (true), or keep the frame's pixels where the
+            box fits in ``S`` (false; see module doc, step 5).
     """
 
     crop_size: int = 128
@@ -91,6 +97,7 @@ class InputSpec:
     n_model_points: int = 500
     margin: float = 0.1
     min_points: int = 50
+    resize: bool = True
 
     def __post_init__(self) -> None:
         for name in ("crop_size", "n_points", "n_model_points", "min_points"):
@@ -99,6 +106,22 @@ class InputSpec:
                 raise InputError(f"{name}={v!r}: expected a positive integer")
         if not 0.0 <= self.margin <= 1.0:
             raise InputError(f"margin={self.margin!r}: expected a fraction in [0, 1]")
+
+
+def paste_crop(image: np.ndarray, box: np.ndarray, size: int) -> np.ndarray:
+    """``(S, S, 3)`` float32 in [0, 1]: ``image[y1:y2, x1:x2]`` (uint8, unresized) in the
+    top-left corner, the rest :data:`RGB_MEAN` (0 once normalised).
+
+    Raises:
+        InputError: when the box is larger than ``size``.
+    """
+    y1, x1, y2, x2 = (int(v) for v in box)
+    if y2 - y1 > size or x2 - x1 > size:
+        raise InputError(f"paste_crop: box {list(box)} does not fit in {size}x{size}")
+    canvas = np.empty((size, size, 3), np.float32)
+    canvas[:] = RGB_MEAN
+    canvas[: y2 - y1, : x2 - x1] = image[y1:y2, x1:x2].astype(np.float32) / np.float32(255.0)
+    return canvas
 
 
 def normalize_rgb(rgb: np.ndarray) -> np.ndarray:
@@ -243,11 +266,19 @@ def make_item(
     points = np.stack([(fc - K[0, 2]) * z / K[0, 0], (fr - K[1, 2]) * z / K[1, 1], z], -1)
     if aug is not None and aug.depth_noise:
         points = depth_noise(points, aug, rng(_DEPTH))
-    choose = choose_indices(fr, fc, box, S)
+    side = max(int(box[2] - box[0]), int(box[3] - box[1]))
+    pasted = not spec.resize and side <= S
+    # unresized: the crop pixel of a frame pixel is its offset from the box corner, which
+    # choose_indices gives for a box of side S at that corner
+    choose_box = np.array([box[0], box[1], box[0] + S, box[1] + S]) if pasted else box
+    choose = choose_indices(fr, fc, choose_box, S)
     size = (int(image_box[2] - image_box[0]), int(image_box[3] - image_box[1]))
     border = border_proximity(fr - image_box[0], fc - image_box[1], size, tight)
 
-    rgb = crop_resize(window.color, box - offset, S).astype(np.float32) / np.float32(255.0)
+    if pasted:
+        rgb = paste_crop(window.color, box - offset, S)
+    else:
+        rgb = crop_resize(window.color, box - offset, S).astype(np.float32) / np.float32(255.0)
     if aug is not None and aug.color:
         rgb = jitter_color(rgb, aug, rng(_COLOR))
     model = resample_points(window.model_points, spec.n_model_points, rng(_MODEL))

@@ -203,6 +203,7 @@ class Estimator:
         data = ckpt["config"].get("data", {})
         spec = InputSpec(
             crop_size=int(data.get("crop_size", 128)),
+            resize=bool(data.get("resize", True)),
             n_points=mcfg.n_obs_points,
             n_model_points=mcfg.n_points,
         )

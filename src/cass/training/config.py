@@ -66,6 +66,9 @@ class DataConfig:
     val_split: str = "val"
     categories: str = "all"
     crop_size: int = 128
+    # resize every crop to crop_size (true), or keep the frame's pixels of a box that fits
+    # in crop_size, the paper's unresized crops (false; cass.datasets.item.InputSpec.resize)
+    resize: bool = True
     shapes_per_category: int = 200  # canonical training shapes (train-split seeds)
     rgbd_per_batch: int = 4  # the rest of the batch are canonical 3D shapes
     # stage 1's mix: "fixed" (rgbd_per_batch instances in every batch) or "random" (each

@@ -110,6 +110,7 @@ def build_instances(
         n_model_points=model_config["n_points"],
         augment=augment or False,
         categories=cats,
+        resize=d.resize,
     )
     unknown = sorted(
         {int(c) for c in dataset.class_ids} - set(range(1, model_config["num_classes"] + 1))
