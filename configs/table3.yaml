@@ -1,7 +1,8 @@
 # Table 3 (and Table 1's CASS row) on a 2-core CPU: the paper's recipe (configs/paper.yaml:
 # its losses, F_pho, random stage-1 mixing, 8 views per pose step, every stage at lr 1e-4
 # decayed x0.1 halfway through stages 1 and 2, the global quaternion head) at the `cpu`
-# widths (N = 256) and a tenth of the paper's iterations, about 2 hours per run. Every row
+# widths (N = 256) and a tenth of the paper's iterations (one thread beside two other jobs:
+# 0.6 / 1.3 / 1.8 s per iteration in stages 1 / 2 / 3, about 6 hours per run). Every row
 # of the tables is this file plus one override (benchmarks/reproduce.py,
 # docs/reproduction.md):
 #   full      (none)                     w/o CASS  --set model.no_cass=true
