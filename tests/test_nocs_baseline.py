@@ -69,6 +69,8 @@ def test_umeyama_recovers_a_known_similarity_with_and_without_outliers():
     np.testing.assert_allclose([s1], [s], atol=1e-9)
     np.testing.assert_allclose(R1, R, atol=1e-9)
     np.testing.assert_allclose(t1, t, atol=1e-9)
+    clean = ransac_umeyama(x, p, np.random.default_rng(0))
+    assert abs(clean.scale - s) < 1e-9 and np.abs(clean.R - R).max() < 1e-9 and clean.inliers.all()
     bad = p.copy()
     out = rng.choice(300, 90, replace=False)  # 30% outliers
     away = rng.normal(size=(90, 3))  # 10 to 30 cm off, beyond NOCS's ~4 cm threshold here
