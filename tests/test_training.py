@@ -637,6 +637,11 @@ def test_nocs_baseline_trains_and_is_scored_by_the_estimator_and_the_evaluator(d
     assert ckpt["model_config"]["method"] == "nocs"
     report = evaluate_checkpoint(out / "model.pt", data, "val", tmp_path / "eval", device="cpu")
     assert report.frames == 2
+    pytest.importorskip("onnxruntime")
+    from cass.inference.estimator import Estimator
+
+    with pytest.raises(InputError, match="torch backend"):
+        Estimator.from_checkpoint(out / "model.pt", device="cpu", backend="onnx")
     paper = ["--refine", "none", "--shape", "network", "--score", "detection"]
     paper += ["--table", "none", "--box", "recon"]
     for name, steps in (("default", []), ("paper", paper)):

@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from cass.errors import InputError
-from cass.geometry.projection import backproject
+from cass.geometry.projection import backproject_mask
 
 __all__ = ["CategoryNetConfig", "CategoryNet", "category_input", "mask_points", "MIN_POINTS"]
 
@@ -110,7 +110,7 @@ def mask_points(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The depth points ``(P, 3)`` float64 (metres, camera frame) of ``mask (H, W)`` and
     their colours ``(P, 3)`` uint8."""
-    points, pixels = backproject(depth, K, mask)
+    points, pixels = backproject_mask(depth, K, mask)
     return points, rgb[pixels[:, 0], pixels[:, 1]]
 
 
@@ -134,6 +134,7 @@ class CategoryRescorer:
         self, net: CategoryNet, prob_weight: float = 1.0, peak_weight: float = 0.0, seed=0
     ):
         self.net = net.eval()
+        self.forward = self.net  # cass.onnx.use_onnx swaps in its graph
         self.prob_weight = float(prob_weight)
         self.peak_weight = float(peak_weight)
         self.seed = int(seed)
@@ -163,7 +164,7 @@ class CategoryRescorer:
     def probabilities(self, inputs: np.ndarray) -> np.ndarray:
         """``(B, N, 6)`` inputs of :func:`category_input` -> ``(B, 1 + C)`` probabilities."""
         x = torch.from_numpy(inputs).to(self.device)
-        return torch.softmax(self.net(x).float(), 1).cpu().numpy().astype(np.float64)
+        return torch.softmax(self.forward(x).float(), 1).cpu().numpy().astype(np.float64)
 
     def combine(
         self, p: np.ndarray, class_probs: np.ndarray, peaks: np.ndarray
