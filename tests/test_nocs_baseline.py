@@ -122,3 +122,12 @@ def test_a_tiny_run_lowers_the_loss():
         loss.backward()
         opt.step()
     assert float(loss.detach()) < 0.5 * first
+
+
+def test_coordinates_that_fix_no_pose_give_the_observed_points_about_their_mean():
+    points = np.random.default_rng(6).normal(size=(40, 3)) * 0.03 + [0, 0, 0.6]
+    R, t, size, recon, share = fit_nocs_pose(np.zeros((40, 3)), points, np.random.default_rng(0))
+    np.testing.assert_allclose(R, np.eye(3))
+    np.testing.assert_allclose(t, points.mean(0))
+    np.testing.assert_allclose(recon + t, points)
+    assert share == 0.0 and (size > 0).all()

@@ -189,11 +189,16 @@ def fit_nocs_pose(
     Returns:
         ``R (3,3)``, ``t (3,)`` (the NOCS origin in the camera), ``size (3,)`` = ``2 s
         max|x|`` per axis over the inliers, ``recon (P,3)`` = ``s x``, and the inlier share.
-        With fewer than 3 distinct points: the identity, the points' mean, zero size.
+        Coordinates on a line or a point (an untrained network's) fix no pose: then the
+        identity, the points' mean, and the observed points about it as the
+        reconstruction and its box (so the steps after the network still get a cloud), with
+        a share of 0.
     """
     P = len(coords)
-    if P < 3 or np.linalg.matrix_rank(coords - coords.mean(0), tol=1e-9) < 2:
-        return np.eye(3), points.mean(0), np.zeros(3), np.zeros((P, 3)), 0.0
+    if P < 3 or np.linalg.matrix_rank(coords - coords.mean(0), tol=1e-6) < 2:
+        centre = points.mean(0)
+        local = points - centre
+        return np.eye(3), centre, 2.0 * np.abs(local).max(0), local, 0.0
     fit = ransac_umeyama(coords, points, rng, iterations=iterations)
     s = abs(fit.scale)
     inl = fit.inliers if fit.inliers.sum() >= 3 else np.ones(P, bool)
