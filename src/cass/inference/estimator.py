@@ -121,7 +121,8 @@ class Estimator:
         self.votes = votes
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
-        self.forward_votes = self.net.predict_votes  # cass.onnx.use_onnx swaps in its graph
+        # cass.onnx.use_onnx swaps in its graph; None for the NOCS baseline (predict itself)
+        self.forward_votes = getattr(self.net, "predict_votes", None)
         self.backend = "torch"
         self.categories = list(categories)
         self.class_ids = tuple(sorted(by_name(c).id for c in self.categories))
@@ -151,6 +152,8 @@ class Estimator:
             pipeline = pipeline.replace(refine=self.auto_refine)
         if pipeline.shape == "auto":
             pipeline = pipeline.replace(shape=auto_shape(self.categories))
+        if not hasattr(self.net, "decoder"):  # the NOCS baseline: no shape space to fit in
+            pipeline = pipeline.replace(shape="network")
         if pipeline.table != "snap":
             pipeline = pipeline.replace(ends="depth")  # only the snap chooses ends: no network
         elif pipeline.ends == "auto":
@@ -190,7 +193,7 @@ class Estimator:
         Raises:
             InputError: missing or foreign file, or other categories than asked.
         """
-        from cass.models import CassNet, ModelConfig
+        from cass.models import ModelConfig, build_net
         from cass.training.checkpoint import load_checkpoint
 
         if path is None:
@@ -208,7 +211,7 @@ class Estimator:
                 raise InputError(f"checkpoint {path} was made for categories {cats}, not {asked}")
         try:
             mcfg = ModelConfig.from_dict(ckpt["model_config"])
-            net = CassNet(mcfg)
+            net = build_net(mcfg)
             net.load_state_dict(ckpt["model"])
         except (InputError, RuntimeError, TypeError) as exc:
             raise InputError(
@@ -223,6 +226,7 @@ class Estimator:
         data = ckpt["config"].get("data", {})
         spec = InputSpec(
             crop_size=int(data.get("crop_size", 128)),
+            resize=bool(data.get("resize", True)),
             n_points=mcfg.n_obs_points,
             n_model_points=mcfg.n_points,
         )
@@ -327,7 +331,12 @@ class Estimator:
         objects = []
         for j, (det, item) in enumerate(zip(dets, items, strict=True)):
             R = out["R"][j].astype(np.float64)
-            t_box, size, recon = center_on_box(R, out["t"][j].astype(np.float64), out["recon"][j])
+            if "box_centred" in out and bool(out["box_centred"][j]):  # the NOCS baseline
+                t_box, size, recon = out["t"][j].astype(np.float64), out["size"][j], out["recon"][j]
+            else:
+                t_box, size, recon = center_on_box(
+                    R, out["t"][j].astype(np.float64), out["recon"][j]
+                )
             confidence = float(out["confidence"][j])
             obj = ObjectEstimate(
                 class_id=det.class_id,
@@ -447,8 +456,12 @@ class Estimator:
     @torch.no_grad()
     def _run(self, items: list[dict]) -> dict[str, np.ndarray]:
         batch = {k: torch.stack([it[k] for it in items]).to(self.device) for k in KEYS}
-        out = pool_prediction(self.forward_votes(batch, self.votes), self.net.cfg.vote_radius)
-        return {k: out[k].float().cpu().numpy() for k in ("R", "t", "recon", "code", "confidence")}
+        if self.forward_votes is None:  # the NOCS baseline: its own pose and box
+            out = self.net.predict(batch)
+        else:
+            out = pool_prediction(self.forward_votes(batch, self.votes), self.net.cfg.vote_radius)
+        keys = ("R", "t", "recon", "code", "confidence", "size", "box_centred")
+        return {k: out[k].float().cpu().numpy() for k in keys if k in out}
 
 
 def _observed_points(depth, K, mask, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -87,6 +87,11 @@ def _targets(estimator, segmenter) -> list[tuple[Graph, str, dict, Callable, str
     targets = []
     if estimator is not None:
         net, spec, votes = estimator.net, estimator.spec, estimator.votes
+        if not hasattr(net, "predict_votes"):
+            raise InputError(
+                f"{estimator.source}: the ONNX backend exports CASS's pose network; this "
+                f"model (method {net.cfg.method!r}) runs with the torch backend"
+            )
 
         def attach_pose(g, est=estimator, votes=votes):
             est.forward_votes = _Pose(g, votes)
