@@ -37,13 +37,14 @@ __all__ = [
     "FIT_TEMPLATE_POINTS",
 ]
 
-FIT_STEPS = 40  # Adam steps per object
+# 20 steps of 128 points kept the gain of 40 of 256 at 0.36x the time (docs/results.md)
+FIT_STEPS = 20  # Adam steps per object
 FIT_LR_CODE = 0.05  # Adam's step on the code (the VAE's codes are about unit scale)
-FIT_LR_ROTATION = 0.005  # radians per step: at most ~11 degrees in FIT_STEPS
-FIT_LR_TRANSLATION = 0.002  # metres per step: at most 8 cm in FIT_STEPS
+FIT_LR_ROTATION = 0.005  # radians per step: at most ~6 degrees in FIT_STEPS
+FIT_LR_TRANSLATION = 0.002  # metres per step: at most 4 cm in FIT_STEPS
 FIT_SIGMA_M = 0.03  # the Geman-McClure scale, metres
 FIT_PRIOR = 0.1  # weight of mean((code - code0)^2) against the (unitless) fit term
-FIT_TEMPLATE_POINTS = 256  # template points decoded per fit step
+FIT_TEMPLATE_POINTS = 128  # template points decoded per fit step
 
 
 @dataclass
