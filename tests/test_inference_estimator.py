@@ -288,8 +288,7 @@ def test_the_shape_fit_runs_on_the_categories_asked_and_moves_only_their_estimat
         lo, hi = b.recon.min(0), b.recon.max(0)
         assert np.all(lo >= -b.size / 2 - 1e-5) and np.all(hi <= b.size / 2 + 1e-5)
         assert np.allclose(b.R.T @ b.R, np.eye(3), atol=1e-6)
-    assert est.resolve().shape == "network"  # the default
-    assert est.resolve(Pipeline(shape="auto")).shape == "fit:camera,laptop"
+    assert est.resolve().shape == "fit:camera,laptop"  # "auto", the default
     no_fit = [c for c in est.categories if c not in ("camera", "laptop")]
     assert Estimator(est.net, no_fit, est.spec, "cpu").resolve().shape == "network"
     with pytest.raises(InputError, match="unknown category 'plate'"):
@@ -510,8 +509,8 @@ def test_cli_predict_infer_evaluate_and_demo(data, model, tmp_path, capsys):
     assert "holds 3 results, but they were made with refine 'icp:laptop', this run has 'icp'" in err
     assert main([*again, "--score", "detection"]) == 2
     assert "score 'joint', this run has 'detection'" in capsys.readouterr().err
-    assert main([*again, "--shape", "auto"]) == 2  # "auto" is recorded as what it runs
-    assert "shape 'network', this run has 'fit:camera,laptop'" in capsys.readouterr().err
+    assert main([*again, "--shape", "network"]) == 2  # "auto" is recorded as what it ran
+    assert "shape 'fit:camera,laptop', this run has 'network'" in capsys.readouterr().err
     assert main([*again, "--shape", "fit:plate"]) == 2
     assert "shape 'fit:plate': unknown category 'plate'" in capsys.readouterr().err
     assert main([*again, "--ends", "depth"]) == 2

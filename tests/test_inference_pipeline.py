@@ -25,7 +25,7 @@ def test_defaults_are_the_validated_pipeline_and_presets_switch_the_steps_off():
         "score": "joint",
         "table": "snap",
         "box": "grow",
-        "shape": "network",
+        "shape": "auto",
         "ends": "auto",
     }
     assert Pipeline.paper() == Pipeline("none", "detection", "none", "recon", "network")

@@ -35,8 +35,8 @@ def add_votes_argument(p) -> None:
         "--votes",
         type=int,
         metavar="N",
-        help="the dense pose head votes at N of each object's observed points, fewer is "
-        "faster (default: the measured choice, docs/results.md; 0: every point)",
+        help="the dense pose head votes at N of each object's observed points: fewer is "
+        "faster and a little less accurate (default 0: every point; docs/results.md)",
     )
 
 
@@ -48,8 +48,8 @@ def add_runtime_arguments(p) -> None:
         type=int,
         default=1,
         metavar="N",
-        help="CPU threads of torch and onnxruntime (default 1: faster than 2 for these small "
-        "networks on a 2-core CPU; docs/results.md)",
+        help="CPU threads of torch, onnxruntime and numpy's BLAS (default 1: faster than 2 "
+        "for these small networks on a 2-core CPU; docs/results.md)",
     )
     p.add_argument(
         "--backend",

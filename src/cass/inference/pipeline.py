@@ -61,7 +61,7 @@ __all__ = [
 # 8: shape="auto" fits cameras' and laptops' codes and poses to their depth, shape_fit;
 # 9: ends="auto" asks the end network which end lying bottles, cans and mugs lie on;
 # 10: the builtin segmenter names and scores objects with its category network;
-# 11: the shape fit takes 20 steps of 128 template points, and is no longer a default).
+# 11: the shape fit takes 20 steps of 128 template points).
 PIPELINE_REVISION = 11
 
 REFINE_MODES = ("none", "icp", "icp-scale")
@@ -78,13 +78,13 @@ SHAPE_MODES = ("network", "fit")
 # choices)
 SHAPE_FIT_CATEGORIES = ("camera", "laptop")
 SHAPE_HELP = (
-    "'network' (default): the RGB-D encoder's reconstruction as it is; 'fit': move each "
-    "reconstruction's code in the shape space, and its pose, until the posed cloud passes "
-    "through the object's depth points (cass.inference.shape_fit), for every object or, as "
-    "'fit:laptop', for those categories only; 'auto': fit:"
+    "'fit': move each reconstruction's code in the shape space, and its pose, until the "
+    "posed cloud passes through the object's depth points (cass.inference.shape_fit), for "
+    "every object or, as 'fit:laptop', for those categories only; 'network': the RGB-D "
+    "encoder's reconstruction as it is (faster by about 90 ms per camera or laptop); default "
+    "'auto': fit:"
     + ",".join(SHAPE_FIT_CATEGORIES)
-    + " (those of them the model has; a few AP points of 5 degrees for about 100 ms per "
-    "object fitted, docs/results.md)"
+    + " (those of them the model has), else network"
 )
 
 SCORE_MODES = ("joint", "detection")
@@ -220,7 +220,7 @@ class Pipeline:
             none is known, as for detections given to ``Estimator.predict``).
         table: ``"snap"``, ``"level"`` or ``"none"`` (:data:`TABLE_HELP`).
         box: ``"grow"`` or ``"recon"`` (:data:`BOX_HELP`).
-        shape: ``"network"``, ``"auto"`` (:func:`auto_shape`) or ``"fit"``, optionally for
+        shape: ``"auto"`` (:func:`auto_shape`), ``"network"`` or ``"fit"``, optionally for
             some categories only (:data:`SHAPE_HELP`, :func:`parse_shape`). It runs after
             ``refine``, before ``table``.
         ends: ``"auto"`` (``"network"`` when the estimator has an end network, else
@@ -235,7 +235,7 @@ class Pipeline:
     score: str = "joint"
     table: str = "snap"
     box: str = "grow"
-    shape: str = "network"  # after the four first, so that they keep their positions
+    shape: str = "auto"  # after the four first, so that they keep their positions
     ends: str = "auto"
 
     def __post_init__(self) -> None:
