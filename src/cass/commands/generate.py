@@ -29,7 +29,17 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1, help="parallel rendering processes")
     p.add_argument("--shard", default="0/1", help="i/n: render the scenes s with s %% n == i")
     p.add_argument("--categories", default="all", help="comma-separated names or 'all'")
-    p.add_argument("--frames-per-scene", type=int, default=5)
+    p.add_argument(
+        "--frames-per-scene",
+        type=int,
+        default=None,
+        help="viewpoints per scene (default 5), or the sequence length with --video (60)",
+    )
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="each scene one continuous 30 Hz sequence along a smooth hand-held camera path",
+    )
     p.add_argument(
         "--instances",
         type=int,
@@ -68,12 +78,17 @@ def run(args) -> int:
         frames=args.frames,
         seed=args.seed,
         categories=args.categories,
-        frames_per_scene=args.frames_per_scene,
+        frames_per_scene=(
+            args.frames_per_scene
+            if args.frames_per_scene is not None
+            else (60 if args.video else 5)
+        ),
         instances=args.instances,
         points=args.points,
         noise=not args.no_noise,
         intrinsics=Intrinsics.parse(args.intrinsics, w, h),
         models=args.models,
+        video=args.video,
     )
     stats = generate(cfg, workers=args.workers, shard=_shard(args.shard), progress=not args.quiet)
     print(

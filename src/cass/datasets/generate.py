@@ -53,6 +53,10 @@ class GenerateConfig:
             NOCS ``*_norm.obj``; see :class:`cass.shapes.ModelDirectory`); its categories
             are drawn from it instead of the procedural generators.
         scene: scene sampling ranges.
+        video: each scene is one continuous sequence of ``frames_per_scene`` frames at 30
+            Hz along a smooth hand-held-like camera path
+            (:func:`cass.datasets.camera_path.camera_path`), instead of independent
+            viewpoints.
     """
 
     out: str
@@ -67,6 +71,7 @@ class GenerateConfig:
     intrinsics: Intrinsics = Intrinsics(577.5, 577.5, 319.5, 239.5)
     models: str = ""
     scene: SceneConfig = field(default_factory=SceneConfig)
+    video: bool = False
 
     def validate(self) -> None:
         if self.split not in SPLITS:
@@ -101,6 +106,8 @@ class GenerateConfig:
         """The arguments that fix the bytes written (saved in the split's manifest)."""
         d = asdict(self)
         d.pop("out")
+        if not self.video:
+            d.pop("video")  # manifests of still splits read as before
         return d
 
 
@@ -189,9 +196,15 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
             write_model(cfg.out, cfg.split, obj.shape, points)
     renderer = _renderer(cfg)
     noise = DepthNoise() if cfg.noise else None
+    path = None
+    if cfg.video:  # the whole sequence's path, so any frame is the same whatever is redone
+        from cass.datasets.camera_path import camera_path
+
+        prng = np.random.default_rng([cfg.seed, split_id, scene_idx, 2])
+        path = camera_path(scene, prng, cfg.frames_per_scene, scene_cfg=cfg.scene)
     for f in todo:
         frng = np.random.default_rng([cfg.seed, split_id, scene_idx, f, 1])
-        T_world_cam = sample_camera(scene, frng, cfg.scene)
+        T_world_cam = sample_camera(scene, frng, cfg.scene) if path is None else path[f]
         record = render_frame(
             renderer,
             scene,

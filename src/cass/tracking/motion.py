@@ -1,0 +1,32 @@
+"""The constant-velocity motion model: the camera's motion between frames.
+
+Objects at rest move in the camera frame only by the camera's own motion, so one rigid motion
+``M`` (``(4, 4)``, previous camera frame -> current camera frame) moves every track at once:
+``T_k = M T_{k-1}`` (``T`` camera <- object). The tracker predicts the next ``M`` as the last
+one measured, blended with the one before to damp noise, and lets it fade towards rest while
+nothing is seen. At 30 Hz a hand-held camera's motion changes little from frame to frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+__all__ = ["pose", "blend"]
+
+
+def pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` ``[R | t]``."""
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def blend(M_old: np.ndarray, M_new: np.ndarray, weight: float) -> np.ndarray:
+    """``(4, 4)`` the rigid motion ``weight`` of the way from ``M_old`` to ``M_new``
+    (rotation by slerp, translation linearly); ``weight`` 1 gives ``M_new``, 0 ``M_old``."""
+    rots = Rotation.from_matrix(np.stack([M_old[:3, :3], M_new[:3, :3]]))
+    out = np.eye(4)
+    out[:3, :3] = Slerp([0.0, 1.0], rots)([weight]).as_matrix()[0]
+    out[:3, 3] = (1 - weight) * M_old[:3, 3] + weight * M_new[:3, 3]
+    return out

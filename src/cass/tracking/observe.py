@@ -1,0 +1,151 @@
+"""What a frame's depth shows of a tracked object near where its pose puts it.
+
+The posed reconstruction is projected into the image; its silhouette (the convex hull of
+the projected points, widened by a margin) bounds the pixels searched, and of their
+back-projected depth points only those within a gate of the posed reconstruction are kept.
+Those points are what ICP aligns the reconstruction to; the pixels whose points lie close to
+the aligned reconstruction are the object's mask.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cass.geometry.projection import project
+
+__all__ = ["Observation", "observe", "model_mask"]
+
+
+@dataclass
+class Observation:
+    """Depth points near a posed reconstruction.
+
+    Attributes:
+        points: ``(P, 3)`` camera-frame points, metres, at most the requested number.
+        pixels: ``(P, 2)`` their (row, col).
+        in_view: whether the posed reconstruction's centre projects inside the image in
+            front of the camera.
+        region_pixels: pixels of the silhouette searched (before the gate).
+    """
+
+    points: np.ndarray
+    pixels: np.ndarray
+    in_view: bool
+    region_pixels: int
+
+
+def _silhouette(cloud: np.ndarray, K: np.ndarray, shape, margin: int):
+    """The widened convex hull of the projected ``cloud (M, 3)``: a bool crop and its
+    ``(y1, x1)`` origin, or ``None`` when nothing of it falls in the image."""
+    H, W = shape
+    front = cloud[cloud[:, 2] > 0.05]
+    if len(front) < 3:
+        return None
+    uv = project(front, K)
+    x1, y1 = np.floor(uv.min(0)).astype(int) - margin
+    x2, y2 = np.ceil(uv.max(0)).astype(int) + margin + 1
+    x1, y1, x2, y2 = max(x1, 0), max(y1, 0), min(x2, W), min(y2, H)
+    if x2 - x1 < 2 or y2 - y1 < 2:
+        return None
+    crop = np.zeros((y2 - y1, x2 - x1), np.uint8)
+    hull = cv2.convexHull(np.round(uv - [x1, y1]).astype(np.int32))
+    cv2.fillConvexPoly(crop, hull, 1)
+    if margin > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+        crop = cv2.dilate(crop, kernel)
+    return crop.astype(bool), (y1, x1)
+
+
+def _backproject_crop(depth, K, crop, origin):
+    y1, x1 = origin
+    h, w = crop.shape
+    z = depth[y1 : y1 + h, x1 : x1 + w]
+    valid = crop & np.isfinite(z) & (z > 0)
+    rows, cols = np.nonzero(valid)
+    zz = z[rows, cols].astype(np.float64)
+    rows, cols = rows + y1, cols + x1
+    x = (cols - K[0, 2]) * zz / K[0, 0]
+    y = (rows - K[1, 2]) * zz / K[1, 1]
+    return np.stack([x, y, zz], -1), np.stack([rows, cols], -1), int(crop.sum())
+
+
+def observe(
+    cloud: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    *,
+    gate: float,
+    margin: int = 8,
+    n: int = 300,
+    seed: int = 0,
+) -> Observation:
+    """The depth points near a posed reconstruction.
+
+    Args:
+        cloud: ``(M, 3)`` the reconstruction posed in the camera frame, metres.
+        depth: ``(H, W)`` metres, 0 or NaN = none.
+        K: ``(3, 3)`` intrinsics.
+        gate: keep points within this distance (metres) of ``cloud``.
+        margin: pixels the silhouette is widened by.
+        n: at most this many points (a deterministic subsample).
+        seed: the subsample's seed.
+    """
+    H, W = depth.shape
+    centre = cloud.mean(0)
+    in_view = False
+    if centre[2] > 0.05:
+        u, v = project(centre[None], K)[0]
+        in_view = bool(0 <= u < W and 0 <= v < H)
+    empty = Observation(np.zeros((0, 3)), np.zeros((0, 2), np.int64), in_view, 0)
+    sil = _silhouette(cloud, K, (H, W), margin)
+    if sil is None:
+        return empty
+    points, pixels, area = _backproject_crop(depth, K, *sil)
+    if len(points) == 0:
+        return Observation(points, pixels, in_view, area)
+    rng = np.random.default_rng(seed)
+    if len(points) > 4 * n:  # a subsample before the gate: the gate keeps most of them
+        keep = np.sort(rng.choice(len(points), 4 * n, replace=False))
+        points, pixels = points[keep], pixels[keep]
+    near = cKDTree(cloud).query(points, distance_upper_bound=gate)[0] <= gate
+    points, pixels = points[near], pixels[near]
+    if len(points) > n:
+        keep = np.sort(rng.choice(len(points), n, replace=False))
+        points, pixels = points[keep], pixels[keep]
+    return Observation(points, pixels, in_view, area)
+
+
+def model_mask(
+    cloud: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    *,
+    near: float = 0.015,
+    confirm: bool = True,
+) -> np.ndarray:
+    """``(H, W)`` bool: the silhouette pixels of the posed ``cloud (M, 3)`` whose depth point
+    lies within ``near`` metres of it (pixels without depth inside the silhouette count in,
+    pixels of something in front of it do not); with ``confirm=False`` the whole
+    silhouette."""
+    H, W = depth.shape
+    mask = np.zeros((H, W), bool)
+    sil = _silhouette(cloud, K, (H, W), 0)
+    if sil is None:
+        return mask
+    crop, (y1, x1) = sil
+    if not confirm:
+        mask[y1 : y1 + crop.shape[0], x1 : x1 + crop.shape[1]] = crop
+        return mask
+    h, w = crop.shape
+    z = depth[y1 : y1 + h, x1 : x1 + w]
+    missing = crop & ~(np.isfinite(z) & (z > 0))
+    points, pixels, _ = _backproject_crop(depth, K, crop, (y1, x1))
+    if len(points):
+        close = cKDTree(cloud).query(points, distance_upper_bound=near)[0] <= near
+        mask[pixels[close, 0], pixels[close, 1]] = True
+    mask[y1 : y1 + h, x1 : x1 + w] |= missing
+    return mask

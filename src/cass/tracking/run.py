@@ -1,0 +1,333 @@
+"""Running the tracker over a split's sequences, or over one's own frames.
+
+Over a split (:func:`track_split`), each scene of a NOCS-format tree is one sequence, its
+frames in order (as ``cass generate --video`` writes them): one NOCS result pickle per frame
+under ``out/results/`` (with ``pred_track_ids``), so that ``cass evaluate out/results``
+scores it, and ``out/tracking.json`` / ``tracking.md`` with the tracking metrics
+(:mod:`cass.tracking.metrics`). Over one's own frames (:func:`track_images`): per-frame JSON
+and overlay images, and a GIF of the overlays on request.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from cass.atomic import atomic_write_text
+from cass.errors import InputError
+from cass.inference.records import Detection
+from cass.tracking.tracker import Tracker, TrackerConfig
+
+__all__ = ["track_split", "track_images", "gt_noise_estimates", "INITS"]
+
+INITS = ("estimator", "gt-noise")
+
+
+def gt_noise_estimates(estimator, record, rng: np.random.Generator, noise=(5.0, 0.02)):
+    """The first frame's objects for ``--init gt-noise``: the network's reconstruction and
+    size from the ground-truth mask, at the ground-truth pose moved by noise (a rotation
+    about a random axis by up to ``noise[0]`` degrees and a shift in a random direction by
+    up to ``noise[1]`` metres, both uniform).
+
+    Returns:
+        A list of :class:`~cass.inference.records.ObjectEstimate`.
+    """
+    from cass.geometry.rotations import axis_angle_to_matrix
+
+    dets = [
+        Detection(int(c), 1.0, record.mask == i, int(i))
+        for c, i in zip(record.class_ids, record.instance_ids, strict=True)
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        objects = estimator.predict(record.color, record.depth, record.intrinsics, detections=dets)
+    by_mask = {id(o.mask): o for o in objects}
+    out = []
+    for g, det in enumerate(dets):
+        obj = by_mask.get(id(det.mask))
+        if obj is None:
+            continue
+        sRT = record.RTs[g]
+        R = sRT[:3, :3] / np.cbrt(np.linalg.det(sRT[:3, :3]))
+        axis = rng.normal(size=3)
+        angle = np.deg2rad(rng.uniform(0, noise[0]))
+        shift = rng.normal(size=3)
+        shift *= rng.uniform(0, noise[1]) / np.linalg.norm(shift)
+        obj.R = R @ axis_angle_to_matrix(axis / np.linalg.norm(axis) * angle)
+        obj.t = sRT[:3, 3] + shift
+        out.append(obj)
+    return out
+
+
+def _sequences(dataset) -> dict[str, list]:
+    seqs = defaultdict(list)
+    for ref in dataset.frames:
+        seqs[ref.scene].append(ref)
+    return {s: sorted(refs, key=lambda r: r.frame) for s, refs in sorted(seqs.items())}
+
+
+def _write_reports(out: Path, report: dict) -> None:
+    from cass.tracking.report import markdown
+
+    atomic_write_text(out / "tracking.json", json.dumps(report, indent=2) + "\n")
+    atomic_write_text(out / "tracking.md", markdown(report))
+
+
+def track_split(
+    estimator,
+    root,
+    split: str,
+    segmenter,
+    out_dir,
+    *,
+    config: TrackerConfig | None = None,
+    pipeline=None,
+    init: str = "estimator",
+    noise: tuple[float, float] = (5.0, 0.02),
+    limit: int | None = None,
+    overlays: int = 0,
+    progress: bool = True,
+    seed: int = 0,
+) -> dict:
+    """Track every sequence of ``root/split`` and write the results and the metrics.
+
+    Args:
+        estimator: an :class:`~cass.inference.estimator.Estimator`.
+        root, split: a NOCS-format tree (``cass generate --video``).
+        segmenter: a frame segmenter (:func:`cass.inference.segmenters.make_segmenter`).
+        out_dir: gets ``results/*.pkl``, ``tracking.json``, ``tracking.md``,
+            ``overlays/<scene>_<frame>.png`` of the first ``overlays`` frames of each sequence.
+        config: the tracker's settings.
+        pipeline: the estimator's steps (default :class:`Pipeline()`).
+        init: ``"estimator"`` (tracks start from the segmenter and network) or
+            ``"gt-noise"`` (from the first frame's ground truth with ``noise``; no births).
+        noise: ``(degrees, metres)`` of ``gt-noise`` (see :func:`gt_noise_estimates`).
+        limit: the first ``limit`` sequences only.
+        seed: the ``gt-noise`` seed.
+
+    Returns:
+        The report (also in ``tracking.json``): ``metrics``, ``sequences``, ``classes``,
+        ``settings``.
+    """
+    from tqdm import tqdm
+
+    from cass.datasets.model_points import ModelPointSource
+    from cass.datasets.reader import NocsDataset
+    from cass.evaluation.io import save_result
+    from cass.inference.outputs import draw_overlay, nocs_result
+    from cass.inference.pipeline import Pipeline
+    from cass.inference.run_split import result_name
+    from cass.tracking.metrics import TrackingEvaluator
+    from cass.viz import write_rgb_png
+
+    config = TrackerConfig() if config is None else config
+    if init not in INITS:
+        raise InputError(f"--init {init!r}: expected one of {list(INITS)}")
+    seg_name = getattr(segmenter, "name", type(segmenter).__name__)
+    pipeline = estimator.resolve(
+        (Pipeline() if pipeline is None else pipeline).for_segmenter(seg_name)
+    )
+    dataset = NocsDataset(root, split)
+    if len(dataset) == 0:
+        raise InputError(f"{root}/{split}: no complete frames")
+    seqs = _sequences(dataset)
+    if limit is not None:
+        seqs = dict(list(seqs.items())[: int(limit)])
+    if init == "gt-noise":
+        from dataclasses import replace
+
+        config = replace(config, births=False)
+    out = Path(out_dir)
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    models = ModelPointSource(root, split, dataset.kind)
+    current = {}
+
+    class _FrameSegmenter:  # the tracker gives (rgb, depth, K); this one reads the record
+        takes_intrinsics = True
+
+        def __call__(self, rgb, depth, K):
+            return segmenter(current["record"])
+
+    tracker = Tracker(estimator, _FrameSegmenter(), config=config, pipeline=pipeline)
+    evaluator = TrackingEvaluator()
+    rng = np.random.default_rng(seed)
+    seconds, frames = 0.0, 0
+    per_seq_time = {}
+    bar = tqdm(total=sum(len(v) for v in seqs.values()), unit="frame", disable=not progress)
+    for scene, refs in seqs.items():
+        tracker.reset()
+        spent = 0.0
+        for k, ref in enumerate(refs):
+            record = dataset.load(ref)
+            current["record"] = record
+            t0 = time.perf_counter()
+            if k == 0 and init == "gt-noise":
+                tracker.add(gt_noise_estimates(estimator, record, rng, noise))
+            objects = tracker.update(record.color, record.depth, record.intrinsics)
+            spent += time.perf_counter() - t0
+            name = f"{split}/{ref.scene}/{ref.frame}"
+            result = nocs_result(objects, name, gt=record.gt_dict())
+            result["pred_track_ids"] = np.array([o.track_id for o in objects], np.int32)
+            try:
+                result["gt_clouds"] = [
+                    models.metric_points(record, i) for i in range(len(record.class_ids))
+                ]
+            except InputError:
+                pass
+            save_result(out / "results" / result_name(name), result)
+            evaluator.process(result, ref.scene, int(ref.frame))
+            if k < overlays:
+                path = out / "overlays" / f"{ref.scene}_{ref.frame}.png"
+                path.parent.mkdir(exist_ok=True)
+                write_rgb_png(path, draw_overlay(record.color, record.intrinsics.K, objects))
+            bar.update(1)
+        per_seq_time[scene] = (len(refs), spent)
+        seconds += spent
+        frames += len(refs)
+    bar.close()
+    report = evaluator.evaluate()
+    report["metrics"]["frames_per_second"] = round(frames / seconds, 2) if seconds else None
+    for scene, (n, s) in per_seq_time.items():
+        report["sequences"][scene]["frames_per_second"] = round(n / s, 2) if s else None
+    report["settings"] = {
+        "data": str(root),
+        "split": split,
+        "segmenter": seg_name,
+        "init": init,
+        "noise": list(noise) if init == "gt-noise" else None,
+        "checkpoint": estimator.source,
+        "tracker": {k: getattr(config, k) for k in config.__dataclass_fields__},
+        **pipeline.settings(),
+        "sequences": len(seqs),
+        "frames": frames,
+        "network_runs": tracker.stats["estimates"],
+    }
+    _write_reports(out, report)
+    return report
+
+
+def track_images(
+    estimator,
+    rgb_paths: list[str],
+    depth_paths: list[str],
+    intrinsics,
+    segmenter,
+    out_dir,
+    *,
+    config: TrackerConfig | None = None,
+    pipeline=None,
+    depth_scale: float = 0.001,
+    gif: bool = False,
+    fps: float = 30.0,
+    progress: bool = True,
+) -> dict:
+    """Track one's own sequence of frames (sorted file lists of equal length).
+
+    Writes ``out/frames/<i:05d>.json`` (the objects with their track ids),
+    ``out/overlays/<i:05d>.png`` and, with ``gif``, ``out/overlays.gif``.
+
+    Returns:
+        ``{"frames": n, "tracks": distinct track ids, "frames_per_second": ...}``.
+    """
+    from tqdm import tqdm
+
+    from cass.inference import outputs
+    from cass.inference.images import read_depth, read_rgb
+    from cass.inference.inputs import check_frame, resolve_intrinsics
+    from cass.viz import write_rgb_png
+
+    if not rgb_paths:
+        raise InputError("--rgb: no files match")
+    if len(rgb_paths) != len(depth_paths):
+        raise InputError(
+            f"--rgb matches {len(rgb_paths)} files but --depth {len(depth_paths)}: expected one "
+            "depth image per colour image"
+        )
+    config = TrackerConfig() if config is None else config
+    out = Path(out_dir)
+    (out / "frames").mkdir(parents=True, exist_ok=True)
+    (out / "overlays").mkdir(exist_ok=True)
+    tracker = Tracker(estimator, segmenter, config=config, pipeline=pipeline)
+    ids, seconds, pictures = set(), 0.0, []
+    for i, (rp, dp) in enumerate(
+        tqdm(list(zip(rgb_paths, depth_paths, strict=True)), unit="frame", disable=not progress)
+    ):
+        rgb, depth = check_frame(
+            read_rgb(rp), read_depth(dp, depth_scale), (f"--rgb {rp}", f"--depth {dp}")
+        )
+        intr = resolve_intrinsics(intrinsics, depth.shape[1], depth.shape[0])
+        t0 = time.perf_counter()
+        objects = tracker.update(rgb, depth, intr)
+        seconds += time.perf_counter() - t0
+        ids.update(o.track_id for o in objects)
+        report = outputs.detections_json(
+            objects, intrinsics=intr, image_size=depth.shape, extra={"rgb": rp, "depth": dp}
+        )
+        outputs.write_json(out / "frames" / f"{i:05d}.json", report)
+        image = outputs.draw_overlay(rgb, intr.K, objects)
+        _label_tracks(image, intr.K, objects)
+        write_rgb_png(out / "overlays" / f"{i:05d}.png", image)
+        if gif:
+            pictures.append(image)
+    if gif:
+        write_gif(out / "overlays.gif", pictures, fps)
+    n = len(rgb_paths)
+    return {
+        "frames": n,
+        "tracks": len(ids),
+        "frames_per_second": round(n / seconds, 2) if seconds else None,
+    }
+
+
+def _label_tracks(image: np.ndarray, K: np.ndarray, objects) -> None:
+    """Write each object's track id at its projected centre, in place."""
+    import cv2
+
+    from cass.geometry.projection import project
+
+    for o in objects:
+        if o.t[2] <= 0:
+            continue
+        u, v = project(o.t[None], K)[0]
+        cv2.putText(
+            image,
+            f"#{o.track_id}",
+            (int(u), int(v)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.6,
+            (255, 255, 255),
+            2,
+            cv2.LINE_AA,
+        )
+
+
+def write_gif(path: Path, images: list[np.ndarray], fps: float, width: int = 320) -> Path:
+    """An animated GIF of ``(H, W, 3)`` uint8 RGB images (Pillow), scaled to ``width``,
+    written atomically."""
+    from PIL import Image
+
+    from cass.atomic import atomic_write_bytes
+
+    frames = []
+    for im in images:
+        pil = Image.fromarray(im)
+        pil = pil.resize((width, max(1, round(im.shape[0] * width / im.shape[1]))))
+        frames.append(pil.convert("P", palette=Image.ADAPTIVE))
+    import io
+
+    buf = io.BytesIO()
+    frames[0].save(
+        buf,
+        format="GIF",
+        save_all=True,
+        append_images=frames[1:],
+        duration=max(20, round(1000 / fps)),
+        loop=0,
+    )
+    atomic_write_bytes(path, buf.getvalue())
+    return Path(path)

@@ -1,0 +1,481 @@
+"""The :class:`Tracker`: objects followed over an RGB-D video, each with a stable track id.
+
+Per frame:
+
+1. **Predict** every track's pose with its constant-velocity model (:mod:`.motion`).
+2. **Align** its reconstruction to the new depth: the depth points near the predicted, posed
+   reconstruction (:func:`.observe.observe`) and robust point-to-plane ICP
+   (:func:`cass.inference.icp.refine_pose`, few iterations) from the prediction. A fit with
+   too few points, too few inliers or a large residual leaves the track *lost* for the
+   frame (it coasts on its prediction).
+3. **Detect** only every ``detect_every`` frames, or a few frames after a track was lost: the
+   segmenter's masks are assigned to the tracks' masks (the depth-confirmed pixels of each
+   projected reconstruction, :func:`.observe.model_mask`) by IoU. A lost track that a
+   detection matches is re-estimated from it by the network and keeps its id; a detection
+   that matches no track is estimated and either re-identifies a lost track of its
+   category whose box it overlaps in 3D, or starts a new track (a birth).
+4. **Merge and end**: two tracks of one category whose boxes overlap are merged into the
+   older; a track lost for ``max_lost`` frames, or missed by ``max_unmatched`` detection
+   rounds in a row, ends.
+
+The network runs only at births and re-estimates: a track's reconstruction, size and
+category come from the estimate that started it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cass.categories import by_name, is_symmetric
+from cass.geometry.rotations import rotation_about_y, rotation_angle
+from cass.inference.icp import refine_pose
+from cass.inference.inputs import check_frame, resolve_intrinsics
+from cass.inference.pipeline import Pipeline
+from cass.inference.records import Detection, ObjectEstimate
+from cass.tracking.associate import assign, box_overlap, mask_iou_matrix
+from cass.tracking.motion import blend, pose
+from cass.tracking.observe import model_mask, observe
+
+__all__ = ["Tracker", "TrackerConfig", "TrackedObject"]
+
+_LAPTOP = by_name("laptop").id
+_ICP_LOCK_WEAK = 0.35  # as the estimator's refinement: a laptop slides along its hinge
+
+
+@dataclass
+class TrackedObject(ObjectEstimate):
+    """An :class:`~cass.inference.records.ObjectEstimate` of one frame with its track.
+
+    Attributes:
+        track_id: the track's id, stable over the frames (from 1).
+        status: ``"new"`` (started or re-estimated by the network this frame),
+            ``"tracked"`` (aligned to this frame's depth) or ``"coasting"`` (not aligned
+            this frame; its predicted pose).
+        age: frames since the track started.
+    """
+
+    track_id: int = -1
+    status: str = "tracked"
+    age: int = 0
+
+    def to_json(self) -> dict:
+        d = super().to_json()
+        d.update(track_id=int(self.track_id), status=self.status, age=int(self.age))
+        return d
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """The tracker's settings (metres, frames).
+
+    Attributes:
+        detect_every: run the segmenter every this many frames (and on the first).
+        redetect_lost: after a track is lost, run the segmenter again after this many frames.
+        gate: depth points farther than this from the predicted reconstruction are ignored.
+        margin: pixels the projected silhouette is widened by to search for depth points.
+        points: at most this many depth points per track for ICP.
+        icp_iterations: ICP iterations per frame.
+        min_points: fewer depth points near a track and it is lost for the frame.
+        min_inliers: smallest share of inliers (of the depth points found near a track) of
+            a good fit.
+        near: a depth point within this distance (metres) of the posed reconstruction is
+            an inlier of the fit.
+        velocity_weight: how much of a frame's measured motion enters the velocity.
+        max_lost: a track lost this many frames in a row ends.
+        coast: a lost track is still reported this many frames.
+        max_unmatched: a track in view that this many detection rounds in a row do not
+            match ends.
+        match_iou: smallest mask IoU of a detection and a track that match.
+        reid_iou: smallest 3D box IoU of a new estimate and a lost track it re-identifies.
+        merge_iou: two tracks of one category whose boxes overlap more are merged.
+        births: start tracks from detections that match no track (off: only the tracks
+            given with :meth:`Tracker.add` are followed, re-estimated when lost).
+        birth_score: smallest detection score of a birth.
+        refresh: at each detection round, re-estimate every matched track with the network
+            too and fuse the estimate into it (:meth:`Tracker._fuse`); off: the network runs
+            only for births and lost tracks.
+        agree_deg, agree_m: a refreshed estimate this close to the track's pose (rotation
+            of a symmetric object: its axis) is averaged into it; a farther one replaces it.
+        max_fused: the running mean weighs a new estimate at least ``1 / (max_fused + 1)``.
+    """
+
+    detect_every: int = 10
+    redetect_lost: int = 3
+    gate: float = 0.03
+    margin: int = 8
+    points: int = 300
+    icp_iterations: int = 10
+    min_points: int = 30
+    min_inliers: float = 0.5
+    near: float = 0.012
+    velocity_weight: float = 0.7
+    max_lost: int = 30
+    coast: int = 2
+    max_unmatched: int = 5
+    match_iou: float = 0.3
+    reid_iou: float = 0.1
+    merge_iou: float = 0.5
+    births: bool = True
+    birth_score: float = 0.5
+    refresh: bool = True
+    agree_deg: float = 15.0
+    agree_m: float = 0.03
+    max_fused: int = 5
+
+
+@dataclass
+class _Track:
+    id: int
+    estimate: ObjectEstimate  # class, score, size, reconstruction (object frame)
+    T: np.ndarray  # (4, 4) camera <- object, the current pose
+    born: int = 0
+    lost: int = 0  # frames in a row without a good fit
+    unmatched: int = 0  # detection rounds in a row without a matching detection
+    hits: int = 1
+    status: str = "new"
+    fused: int = 1  # estimates averaged into the pose
+    in_view: bool = True
+    mask: np.ndarray | None = None
+
+    def cloud(self, T: np.ndarray | None = None) -> np.ndarray:
+        T = self.T if T is None else T
+        return self.estimate.recon.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    cos = float(np.dot(a, b) / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-12))
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def _spin(R_ref: np.ndarray, R: np.ndarray) -> float:
+    """The turn ``a`` about its own y axis that brings ``R @ rot_y(a)`` closest to
+    ``R_ref`` (least squares over the x and z axes)."""
+    M = R.T @ R_ref  # rot_y(a) ~ M
+    return float(np.arctan2(M[0, 2] - M[2, 0], M[0, 0] + M[2, 2]))
+
+
+def _inliers(cloud: np.ndarray, points: np.ndarray, near: float) -> float:
+    """Share of ``points (P, 3)`` within ``near`` of ``cloud (M, 3)`` (0 for no points)."""
+    if len(points) == 0:
+        return 0.0
+    d = cKDTree(cloud).query(points, distance_upper_bound=near)[0]
+    return float(np.mean(d <= near))
+
+
+def _box(t: _Track):
+    return t.T[:3, :3], t.T[:3, 3], t.estimate.size
+
+
+class Tracker:
+    """Follow the objects of an RGB-D video.
+
+    Args:
+        estimator: an :class:`~cass.inference.estimator.Estimator` (starts tracks and
+            re-estimates lost ones).
+        segmenter: ``(rgb, depth) -> detections`` (``(rgb, depth, K=K)`` when it has
+            ``takes_intrinsics``, as :class:`cass.segmentation.BuiltinSegmenter`), or
+            ``None`` when every :meth:`update` is given its detections (or none are needed).
+        config: the settings.
+        pipeline: the estimator's steps after the network (default :class:`Pipeline()`).
+
+    Use :meth:`update` on each frame in order; :meth:`reset` before another video.
+    """
+
+    def __init__(
+        self,
+        estimator,
+        segmenter: Callable | None = None,
+        config: TrackerConfig = TrackerConfig(),
+        pipeline: Pipeline | None = None,
+    ):
+        self.estimator = estimator
+        self.segmenter = segmenter
+        self.config = config
+        self.pipeline = pipeline
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track (ids start again from 1)."""
+        self.tracks: list[_Track] = []
+        self.frame = -1
+        self._next_id = 1
+        self._last_detect = -(10**9)
+        self._lost_since = None  # frame at which some track was first lost
+        self.motion = np.eye(4)  # the camera's motion per frame (previous -> current)
+        self.stats = {"detections": 0, "estimates": 0}
+
+    # --- public ------------------------------------------------------------------------
+
+    def add(self, objects: Sequence[ObjectEstimate]) -> list[int]:
+        """Start tracks from given estimates (e.g. the first frame's ground truth with
+        noise, :func:`cass.tracking.run.gt_noise_estimates`); they are aligned to the next
+        frame given to :meth:`update`.
+
+        Returns:
+            The new tracks' ids.
+        """
+        ids = []
+        for obj in objects:
+            ids.append(self._start(obj, self.frame + 1).id)
+        return ids
+
+    def update(
+        self, rgb: np.ndarray, depth: np.ndarray, K, detections: Sequence[Detection] | None = None
+    ) -> list[TrackedObject]:
+        """Track one frame.
+
+        Args:
+            rgb: ``(H, W, 3)`` uint8 RGB.
+            depth: ``(H, W)`` metres (0 or NaN = none), registered to ``rgb``.
+            K: intrinsics (as :meth:`Estimator.predict` takes them).
+            detections: this frame's detections, used when the tracker detects this frame
+                (instead of calling the segmenter).
+
+        Returns:
+            The objects of this frame (tracked, new, or coasting a frame or two), in track
+            id order.
+        """
+        rgb, depth = check_frame(rgb, depth)
+        H, W = depth.shape
+        Km = resolve_intrinsics(K, W, H).K
+        self.frame += 1
+        cfg = self.config
+        self._align_all(depth, Km)
+        lost = [t for t in self.tracks if t.lost > 0]
+        if lost and self._lost_since is None:
+            self._lost_since = self.frame
+        if not lost:
+            self._lost_since = None
+        due = self.frame - self._last_detect >= cfg.detect_every
+        due_lost = (
+            self._lost_since is not None
+            and self.frame - self._lost_since >= cfg.redetect_lost - 1
+            and self.frame - self._last_detect >= cfg.redetect_lost
+        )
+        if due or due_lost:
+            if detections is None and self.segmenter is not None:
+                detections = self._segment(rgb, depth, Km)
+            if detections is not None:
+                self._last_detect = self.frame
+                self._lost_since = None if not lost else self.frame
+                self._associate(rgb, depth, Km, list(detections))
+        self._merge()
+        self.tracks = [t for t in self.tracks if t.lost < cfg.max_lost]
+        return self._report(depth, Km)
+
+    # --- steps ---------------------------------------------------------------------------
+
+    def _start(self, obj: ObjectEstimate, frame: int) -> _Track:
+        track = _Track(self._next_id, obj, pose(obj.R, obj.t), born=frame)
+        self._next_id += 1
+        self.tracks.append(track)
+        return track
+
+    def _segment(self, rgb, depth, K):
+        self.stats["detections"] += 1
+        if getattr(self.segmenter, "takes_intrinsics", False):
+            return self.segmenter(rgb, depth, K=K)
+        return self.segmenter(rgb, depth)
+
+    def _align_all(self, depth: np.ndarray, K: np.ndarray) -> None:
+        """Move every track by the camera's motion, measured by one ICP of all the tracks'
+        reconstructions together (their relative poses stay exactly as they were: a table-
+        snapped rest pose stays upright); a track that this motion does not fit (it moved,
+        or was wrong) is aligned on its own (:meth:`_align_one`)."""
+        cfg = self.config
+        tracks = [t for t in self.tracks if not (t.born == self.frame and t.status == "new")]
+        if not tracks:
+            return
+        M_pred = self.motion
+        obs = {}
+        for t in tracks:
+            o = observe(
+                t.cloud(M_pred @ t.T),
+                depth,
+                K,
+                gate=cfg.gate,
+                margin=cfg.margin,
+                n=cfg.points,
+                seed=self.frame * 1000 + t.id,
+            )
+            t.in_view = o.in_view
+            obs[t.id] = o.points
+        steady = [t for t in tracks if t.lost == 0 and len(obs[t.id]) >= cfg.min_points]
+        M = M_pred
+        if steady:
+            res = refine_pose(
+                np.concatenate([t.cloud() for t in steady]),
+                M_pred[:3, :3],
+                M_pred[:3, 3],
+                np.concatenate([obs[t.id] for t in steady]),
+                iterations=cfg.icp_iterations,
+                max_distance=cfg.gate,
+                min_points=cfg.min_points,
+            )
+            if res.inlier_fraction >= cfg.min_inliers:
+                M = pose(res.R, res.t)
+        self.motion = (
+            blend(self.motion, M, cfg.velocity_weight)
+            if steady
+            else blend(self.motion, np.eye(4), 0.5)
+        )
+        for t in tracks:
+            T_moved = M @ t.T
+            if (
+                _inliers(t.cloud(T_moved), obs[t.id], cfg.near) >= cfg.min_inliers
+                and len(obs[t.id]) >= cfg.min_points
+            ):
+                t.T, t.lost, t.status = T_moved, 0, "tracked"
+            else:
+                self._align_one(t, T_moved, obs[t.id])
+
+    def _align_one(self, track: _Track, T_pred: np.ndarray, points: np.ndarray) -> None:
+        cfg = self.config
+        ok = False
+        if len(points) >= cfg.min_points:
+            res = refine_pose(
+                track.estimate.recon,
+                T_pred[:3, :3],
+                T_pred[:3, 3],
+                points,
+                iterations=cfg.icp_iterations,
+                max_distance=cfg.gate,
+                min_points=cfg.min_points,
+                lock_weak=_ICP_LOCK_WEAK if track.estimate.class_id == _LAPTOP else 0.0,
+            )
+            R = res.R
+            if is_symmetric(track.estimate.class_id):  # the spin is unobserved: keep it
+                R = R @ rotation_about_y(_spin(T_pred[:3, :3], R))
+            T_new = pose(R, res.t)
+            ok = _inliers(track.cloud(T_new), points, cfg.near) >= cfg.min_inliers
+        if ok:
+            track.T, track.lost, track.status = T_new, 0, "tracked"
+        else:
+            track.T = T_pred
+            track.lost += 1
+            track.status = "coasting"
+
+    def _associate(self, rgb, depth, K, detections: list[Detection]) -> None:
+        cfg = self.config
+        for t in self.tracks:
+            t.mask = model_mask(t.cloud(), depth, K, confirm=t.lost == 0)
+        iou = mask_iou_matrix([d.mask for d in detections], [t.mask for t in self.tracks])
+        same = np.array(
+            [[d.class_id == t.estimate.class_id for t in self.tracks] for d in detections],
+            bool,
+        ).reshape(iou.shape)
+        pairs = assign(np.where(same, iou, 0.5 * iou), cfg.match_iou)
+        matched_det = {d for d, _ in pairs}
+        matched_track = {t for _, t in pairs}
+        reestimate: list[tuple[int, _Track | None]] = []
+        for d, ti in pairs:
+            track = self.tracks[ti]
+            track.unmatched = 0
+            track.hits += 1
+            if track.lost > 0 or cfg.refresh:
+                reestimate.append((d, track))
+        for ti, track in enumerate(self.tracks):
+            if ti not in matched_track and track.in_view:
+                track.unmatched += 1
+        covered = iou.max(axis=1) if iou.size else np.zeros(len(detections))
+        for d, det in enumerate(detections):
+            if d in matched_det or covered[d] > 0.2 or det.score < cfg.birth_score:
+                continue
+            reestimate.append((d, None))
+        if reestimate:
+            self._estimate(rgb, depth, K, detections, reestimate)
+        self.tracks = [t for t in self.tracks if t.unmatched < cfg.max_unmatched]
+
+    def _estimate(self, rgb, depth, K, detections, todo) -> None:
+        cfg = self.config
+        dets = [detections[d] for d, _ in todo]
+        self.stats["estimates"] += len(dets)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a detection with too few points is skipped
+            objects = self.estimator.predict(rgb, depth, K, detections=dets, pipeline=self.pipeline)
+        by_mask = {id(o.mask): o for o in objects}
+        for (_, track), det in zip(todo, dets, strict=True):
+            obj = by_mask.get(id(det.mask))
+            if obj is None:
+                continue
+            if track is None:  # a lost track of its category where it is, or a birth
+                track = self._reidentify(obj)
+            if track is None:
+                if cfg.births:
+                    self._start(obj, self.frame).mask = det.mask
+                continue
+            if track.lost == 0:
+                self._fuse(track, obj)
+            else:
+                track.estimate, track.T, track.fused = obj, pose(obj.R, obj.t), 1
+            track.lost = 0
+            track.status = "new"
+            track.mask = det.mask
+
+    def _fuse(self, track: _Track, obj: ObjectEstimate) -> None:
+        """Average a fresh estimate of a tracked object into its track when the two agree
+        (the running mean of the agreeing estimates, carried along by the alignment between
+        them), or take the estimate when they do not (the track had drifted or started
+        wrong)."""
+        cfg = self.config
+        R_old, t_old = track.T[:3, :3], track.T[:3, 3]
+        R_new = obj.R
+        if is_symmetric(obj.class_id):  # bottle, bowl, can: the spin is unobserved
+            R_new = R_new @ rotation_about_y(_spin(R_old, R_new))
+            turn = _angle(R_old[:, 1], R_new[:, 1])
+        else:
+            turn = float(np.degrees(rotation_angle(R_old, R_new)))
+        far = np.linalg.norm(obj.t - t_old)
+        if turn > cfg.agree_deg or far > cfg.agree_m:
+            track.estimate, track.T, track.fused = obj, pose(obj.R, obj.t), 1
+            return
+        w = 1.0 / (track.fused + 1)
+        fused = blend(track.T, pose(R_new, obj.t), w)
+        size = (1 - w) * track.estimate.size + w * obj.size
+        track.estimate = replace(track.estimate, size=size, score=obj.score)
+        track.T = fused
+        track.fused = min(track.fused + 1, self.config.max_fused)
+
+    def _reidentify(self, obj: ObjectEstimate) -> _Track | None:
+        best, best_iou = None, self.config.reid_iou
+        for t in self.tracks:
+            if t.lost == 0 or t.estimate.class_id != obj.class_id:
+                continue
+            o = box_overlap(*_box(t), obj.R, obj.t, obj.size)
+            if o > best_iou:
+                best, best_iou = t, o
+        return best
+
+    def _merge(self) -> None:
+        drop = set()
+        for i, a in enumerate(self.tracks):
+            for b in self.tracks[i + 1 :]:
+                if a.id in drop or b.id in drop or a.estimate.class_id != b.estimate.class_id:
+                    continue
+                o = box_overlap(*_box(a), *_box(b))
+                if o > self.config.merge_iou:
+                    keep, gone = (a, b) if (a.born, a.id) <= (b.born, b.id) else (b, a)
+                    if gone.lost == 0 and keep.lost > 0:  # the fresh estimate wins the pose
+                        keep.estimate, keep.T, keep.lost = gone.estimate, gone.T, 0
+                    drop.add(gone.id)
+        self.tracks = [t for t in self.tracks if t.id not in drop]
+
+    def _report(self, depth, K) -> list[TrackedObject]:
+        out = []
+        for t in sorted(self.tracks, key=lambda t: t.id):
+            if t.lost > self.config.coast or not t.in_view:
+                continue
+            if t.status != "new" or t.mask is None:
+                t.mask = model_mask(t.cloud(), depth, K, confirm=t.lost == 0)
+            e = t.estimate
+            fields = {k: getattr(e, k) for k in e.__dataclass_fields__}
+            fields.update(R=t.T[:3, :3].copy(), t=t.T[:3, 3].copy(), mask=t.mask)
+            out.append(
+                TrackedObject(**fields, track_id=t.id, status=t.status, age=self.frame - t.born)
+            )
+        return out
