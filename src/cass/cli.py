@@ -18,6 +18,7 @@ COMMANDS = (
     "demo",
     "predict",
     "infer",
+    "track",
     "generate",
     "shapes",
     "show",

@@ -1,0 +1,179 @@
+"""The tracker on tiny synthetic depth: known motions recovered, ids kept, ends and resets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cass.errors import InputError
+from cass.geometry.rotations import axis_angle_to_matrix
+from cass.inference.records import Detection, ObjectEstimate
+from cass.tracking import TrackedObject, Tracker, TrackerConfig
+from cass.tracking.associate import assign, mask_iou_matrix
+from cass.tracking.observe import model_mask
+
+K = np.array([[200.0, 0, 79.5], [0, 200.0, 59.5], [0, 0, 1]])
+H, W = 120, 160
+SIZE = np.array([0.12, 0.08, 0.05])
+
+
+def _box_surface(size, n, rng):
+    """``(n, 3)`` points on the surface of a box of extents ``size``, centred."""
+    pts = rng.uniform(-0.5, 0.5, (n, 3)) * size
+    face = rng.integers(0, 3, n)
+    pts[np.arange(n), face] = np.sign(rng.uniform(-1, 1, n)) * size[face] / 2
+    return pts
+
+
+DENSE = _box_surface(SIZE, 40000, np.random.default_rng(0))
+RECON = _box_surface(SIZE, 500, np.random.default_rng(1))
+
+
+def _render(poses):
+    """Depth ``(H, W)`` of boxes at ``poses`` (list of (4, 4)) before a wall at 1.2 m, and
+    each box's mask."""
+    depth = np.full((H, W), 1.2)
+    owner = np.zeros((H, W), int)
+    for i, T in enumerate(poses):
+        p = DENSE @ T[:3, :3].T + T[:3, 3]
+        u = np.round(p[:, 0] / p[:, 2] * K[0, 0] + K[0, 2]).astype(int)
+        v = np.round(p[:, 1] / p[:, 2] * K[1, 1] + K[1, 2]).astype(int)
+        ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        for uu, vv, z in zip(u[ok], v[ok], p[ok, 2], strict=True):
+            if z < depth[vv, uu]:
+                depth[vv, uu] = z
+                owner[vv, uu] = i + 1
+    return depth, [owner == i + 1 for i in range(len(poses))]
+
+
+# seen obliquely, so that three faces constrain the fit
+BASE = axis_angle_to_matrix(np.array([1.0, 1.0, 0.0]) / np.sqrt(2) * np.deg2rad(40))
+
+
+def _pose(angle_deg=0.0, axis=(0, 1, 0), t=(0.0, 0.0, 0.6)):
+    """``(4, 4)``: the oblique box turned by ``angle_deg`` about ``axis``, at ``t``."""
+    T = np.eye(4)
+    a = np.asarray(axis, float)
+    T[:3, :3] = axis_angle_to_matrix(a / np.linalg.norm(a) * np.deg2rad(angle_deg)) @ BASE
+    T[:3, 3] = t
+    return T
+
+
+class FakeEstimator:
+    """Estimates each detection at the pose the test gives it (the box reconstruction)."""
+
+    def __init__(self):
+        self.poses = {}
+        self.calls = 0
+
+    def predict(self, rgb, depth, K, detections, pipeline=None):
+        self.calls += 1
+        out = []
+        for det in detections:
+            T = self.poses[det.instance_id]
+            out.append(
+                ObjectEstimate(
+                    class_id=det.class_id,
+                    score=det.score,
+                    R=T[:3, :3].copy(),
+                    t=T[:3, 3].copy(),
+                    size=SIZE.copy(),
+                    recon=RECON.astype(np.float32),
+                    mask=det.mask,
+                    n_points=int(det.mask.sum()),
+                )
+            )
+        return out
+
+
+class FakeSegmenter:
+    def __init__(self):
+        self.masks = []
+        self.calls = 0
+
+    def __call__(self, rgb, depth):
+        self.calls += 1
+        return [Detection(3, 0.9, m, i + 1) for i, m in enumerate(self.masks) if m.sum() > 20]
+
+
+def _run(motions, *, start_error=None, config=TrackerConfig()):
+    """Track boxes moving by ``motions`` (per frame, a list of poses per object)."""
+    est, seg = FakeEstimator(), FakeSegmenter()
+    tracker = Tracker(est, seg, config=config)
+    rgb = np.zeros((H, W, 3), np.uint8)
+    out = []
+    for k, poses in enumerate(motions):
+        depth, masks = _render(poses)
+        seg.masks = masks
+        for i, T in enumerate(poses):
+            est.poses[i + 1] = T if (k or start_error is None) else start_error @ T
+        out.append(tracker.update(rgb, depth, K))
+    return tracker, est, seg, out
+
+
+def _err(obj: TrackedObject, T):
+    R = obj.R @ T[:3, :3].T
+    deg = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+    return deg, np.linalg.norm(obj.t - T[:3, 3])
+
+
+def test_a_known_camera_motion_is_followed_with_one_id():
+    # the object turns 2 deg and slides 5 mm per frame in the camera frame (a moving camera)
+    frames = [[_pose(2.0 * k, (0.3, 1, 0.1), (0.005 * k, 0.0, 0.6))] for k in range(12)]
+    tracker, est, seg, out = _run(frames)
+    assert all(len(o) == 1 for o in out)
+    assert {o[0].track_id for o in out} == {1}
+    for objs, (T,) in zip(out, frames, strict=True):
+        deg, m = _err(objs[0], T)
+        assert deg < 1.5 and m < 0.004
+    assert est.calls == 2  # the birth, and the refresh at the detection round of frame 10
+    assert seg.calls == 2
+    assert out[0][0].status == "new" and out[1][0].status == "tracked"
+
+
+def test_the_start_error_of_a_track_is_not_amplified_and_refresh_fixes_it():
+    frames = [[_pose(1.0 * k, (0, 1, 0), (0.0, 0.003 * k, 0.55))] for k in range(12)]
+    shift = np.eye(4)
+    shift[0, 3] = 0.004
+    _, _, _, out = _run(frames, start_error=shift)
+    errs = [_err(o[0], T)[1] for o, (T,) in zip(out, frames, strict=True)]
+    assert errs[0] == pytest.approx(0.004, abs=1e-6)
+    assert max(errs[1:]) < 0.006  # ICP pulls it to the depth, never away
+    assert errs[-1] < 0.003
+
+
+def test_two_objects_keep_their_ids_and_a_vanished_one_ends():
+    cfg = TrackerConfig(max_lost=4, detect_every=3)
+    left = [_pose(1.0 * k, (0, 1, 0), (-0.1 + 0.002 * k, 0.0, 0.6)) for k in range(10)]
+    right = [_pose(-1.0 * k, (1, 0, 0), (0.1 + 0.002 * k, 0.0, 0.65)) for k in range(10)]
+    frames = [[a, b] if k < 5 else [a] for k, (a, b) in enumerate(zip(left, right, strict=True))]
+    tracker, _, _, out = _run(frames, config=cfg)
+    ids = [sorted(o.track_id for o in objs) for objs in out]
+    assert ids[:5] == [[1, 2]] * 5
+    by_id = {o.track_id: o for o in out[4]}
+    assert _err(by_id[1], left[4])[1] < 0.004 and _err(by_id[2], right[4])[1] < 0.004
+    assert all(1 in i for i in ids)
+    assert [t.id for t in tracker.tracks] == [1]  # the vanished box's track ended
+    tracker.reset()
+    assert tracker.tracks == [] and tracker.frame == -1
+
+
+def test_model_mask_and_association():
+    T = _pose(10.0)
+    depth, (mask,) = _render([T])
+    cloud = RECON @ T[:3, :3].T + T[:3, 3]
+    mm = model_mask(cloud, depth, K)
+    iou = mask_iou_matrix([mask], [mm])[0, 0]
+    assert iou > 0.7
+    empty = np.zeros_like(mask)
+    assert mask_iou_matrix([mask, empty], [mm]).shape == (2, 1)
+    assert assign(np.array([[0.9, 0.2], [0.8, 0.1]]), 0.3) == [(0, 0)]
+    assert assign(np.array([[0.5, 0.6], [0.7, 0.1]]), 0.3) == [(0, 1), (1, 0)]
+
+
+def test_bad_frames_give_one_clear_error():
+    tracker = Tracker(FakeEstimator(), FakeSegmenter())
+    with pytest.raises(InputError, match="rgb"):
+        tracker.update(np.zeros((H, W), np.uint8), np.ones((H, W)), K)
+    with pytest.raises(InputError, match="intrinsics"):
+        tracker.update(np.zeros((H, W, 3), np.uint8), np.ones((H, W)), np.eye(2))
