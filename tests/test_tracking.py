@@ -96,10 +96,10 @@ class FakeSegmenter:
         return [Detection(3, 0.9, m, i + 1) for i, m in enumerate(self.masks) if m.sum() > 20]
 
 
-def _run(motions, *, start_error=None, config=TrackerConfig()):
+def _run(motions, *, start_error=None, config=None):
     """Track boxes moving by ``motions`` (per frame, a list of poses per object)."""
     est, seg = FakeEstimator(), FakeSegmenter()
-    tracker = Tracker(est, seg, config=config)
+    tracker = Tracker(est, seg, config=config or TrackerConfig())
     rgb = np.zeros((H, W, 3), np.uint8)
     out = []
     for k, poses in enumerate(motions):

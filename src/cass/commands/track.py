@@ -33,6 +33,12 @@ def add_parser(subparsers) -> None:
         help="with --rgb: metres per stored depth unit (default 0.001: millimetres)",
     )
     p.add_argument("--gif", action="store_true", help="with --rgb: also write overlays.gif")
+    p.add_argument(
+        "--score",
+        metavar="RESULTS",
+        help="only score a folder of result pickles with the tracking metrics (e.g. `cass "
+        "infer`'s per-frame results, whose scenes are sequences) into OUT",
+    )
     add_model_arguments(
         p, "builtin", "builtin[:CHECKPOINT] (default) or gt (ground-truth masks; a split only)"
     )
@@ -96,6 +102,17 @@ def run(args) -> int:
         raise InputError(f"--detect-every {args.detect_every}: must be >= 1")
     if args.limit is not None and args.limit < 1:
         raise InputError(f"--limit {args.limit}: expected a positive number of sequences")
+    if args.score is not None:
+        from pathlib import Path
+
+        from cass.tracking.metrics import evaluate_folder
+        from cass.tracking.run import write_reports
+
+        report = evaluate_folder(args.score)
+        report["settings"] = {"results": str(args.score)}
+        write_reports(Path(args.out), report)
+        _print(report["metrics"], f"{len(report['sequences'])} sequences", args.out)
+        return 0
     if (args.data is None) == (args.rgb is None):
         raise InputError("give DATA_DIR (a split's sequences) or --rgb/--depth, not both")
     if args.rgb is not None and (args.depth is None or args.intrinsics is None):
@@ -161,11 +178,14 @@ def run(args) -> int:
         overlays=args.overlays,
         progress=not args.quiet,
     )
-    m = report["metrics"]
-    print(
-        f"{report['settings']['sequences']} sequences, {report['settings']['frames']} frames: "
-        f"5deg5cm {m['5deg5cm']}%, rotation {m['rot_deg']} deg, translation {m['trans_cm']} cm, "
-        f"IoU25 {m['iou25']}%, {m['id_switches']} identity switches, "
-        f"{m['frames_per_second']} frames/s; wrote {args.out}/tracking.json"
-    )
+    what = f"{report['settings']['sequences']} sequences, {report['settings']['frames']} frames"
+    _print(report["metrics"], what, args.out)
     return 0
+
+
+def _print(m: dict, what: str, out: str) -> None:
+    print(
+        f"{what}: 5deg5cm {m['5deg5cm']}%, rotation {m['rot_deg']} deg, translation "
+        f"{m['trans_cm']} cm, IoU25 {m['iou25']}%, {m['id_switches']} identity switches, "
+        f"{m.get('frames_per_second')} frames/s; wrote {out}/tracking.json"
+    )

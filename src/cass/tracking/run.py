@@ -23,7 +23,7 @@ from cass.errors import InputError
 from cass.inference.records import Detection
 from cass.tracking.tracker import Tracker, TrackerConfig
 
-__all__ = ["track_split", "track_images", "gt_noise_estimates", "INITS"]
+__all__ = ["track_split", "track_images", "gt_noise_estimates", "write_reports", "INITS"]
 
 INITS = ("estimator", "gt-noise")
 
@@ -71,7 +71,8 @@ def _sequences(dataset) -> dict[str, list]:
     return {s: sorted(refs, key=lambda r: r.frame) for s, refs in sorted(seqs.items())}
 
 
-def _write_reports(out: Path, report: dict) -> None:
+def write_reports(out: Path, report: dict) -> None:
+    """``out/tracking.json`` and ``out/tracking.md`` of a report."""
     from cass.tracking.report import markdown
 
     atomic_write_text(out / "tracking.json", json.dumps(report, indent=2) + "\n")
@@ -207,7 +208,7 @@ def track_split(
         "frames": frames,
         "network_runs": tracker.stats["estimates"],
     }
-    _write_reports(out, report)
+    write_reports(out, report)
     return report
 
 

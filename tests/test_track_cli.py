@@ -1,0 +1,127 @@
+"""``cass track`` end to end on a tiny generated video, and its bad inputs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cass.cli import main
+from cass.datasets.generate import GenerateConfig, generate
+from cass.geometry.projection import Intrinsics
+
+SMALL = Intrinsics(288.75, 288.75, 159.5, 119.5, 320, 240)
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    root = tmp_path_factory.mktemp("video")
+    cfg = GenerateConfig(
+        out=str(root),
+        split="test",
+        frames=4,
+        seed=1,
+        frames_per_scene=4,
+        intrinsics=SMALL,
+        video=True,
+    )
+    generate(cfg, progress=False)
+    return root
+
+
+@pytest.mark.parametrize("init", ["estimator", "gt-noise"])
+def test_track_a_split_then_evaluate(video, tmp_path, capsys, init):
+    out = tmp_path / "res"
+    argv = [
+        "track",
+        str(video),
+        "--segmenter",
+        "gt",
+        "--init",
+        init,
+        "--out",
+        str(out),
+        "--overlays",
+        "1",
+        "--detect-every",
+        "2",
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    report = json.loads((out / "tracking.json").read_text())
+    m = report["metrics"]
+    for key in ("5deg5cm", "rot_deg", "trans_cm", "iou25", "id_switches", "frames_per_second"):
+        assert key in m
+    assert m["object_frames"] > 0 and m["frames_per_second"] > 0
+    assert list(report["sequences"]) == ["00000"]
+    assert report["settings"]["init"] == init
+    assert len(list((out / "results").glob("results_test_00000_*.pkl"))) == 4
+    assert (out / "tracking.md").read_text().startswith("# Tracking")
+    assert (out / "overlays" / "00000_0000.png").is_file()
+    assert "sequences, 4 frames" in capsys.readouterr().out
+    assert main(["evaluate", str(out / "results")]) == 0
+    assert "5°5cm" in capsys.readouterr().out
+    assert main(["track", "--score", str(out / "results"), "--out", str(tmp_path / "s")]) == 0
+    again = json.loads((tmp_path / "s" / "tracking.json").read_text())["metrics"]
+    assert again["5deg5cm"] == m["5deg5cm"] and again["id_switches"] == m["id_switches"]
+
+
+def test_track_own_frames_writes_json_overlays_and_a_gif(video, tmp_path, capsys):
+    out = tmp_path / "own"
+    scene = video / "test" / "00000"
+    argv = [
+        "track",
+        "--rgb",
+        str(scene / "*_color.png"),
+        "--depth",
+        str(scene / "*_depth.png"),
+        "--intrinsics",
+        "288.75,288.75,159.5,119.5",
+        "--out",
+        str(out),
+        "--gif",
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    frames = sorted((out / "frames").glob("*.json"))
+    assert len(frames) == 4
+    first = json.loads(frames[0].read_text())
+    assert all("track_id" in o for o in first["objects"])
+    assert len(list((out / "overlays").glob("*.png"))) == 4
+    assert (out / "overlays.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    assert "4 frames" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--rgb", "nothing/*.png", "--depth", "x", "--intrinsics", "camera"], "--rgb"),
+        (["--rgb", "a.png"], "--rgb needs --depth and --intrinsics"),
+        ([], "give DATA_DIR"),
+        (["DATA", "--detect-every", "0"], "--detect-every 0"),
+        (["DATA", "--init-noise", "five"], "--init-noise 'five'"),
+        (["/nonexistent/data"], "/nonexistent/data"),
+    ],
+)
+def test_bad_arguments_give_one_clear_line(tmp_path, capsys, argv, message):
+    assert main(["track", *argv, "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_mismatched_frame_lists(video, tmp_path, capsys):
+    scene = video / "test" / "00000"
+    argv = [
+        "track",
+        "--rgb",
+        str(scene / "*_color.png"),
+        "--depth",
+        str(scene / "0000_depth.png"),
+        "--intrinsics",
+        "288.75,288.75,159.5,119.5",
+        "--out",
+        str(tmp_path / "o"),
+        "--quiet",
+    ]
+    assert main(argv) == 2
+    assert "one depth image per colour image" in capsys.readouterr().err
