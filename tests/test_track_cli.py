@@ -61,7 +61,7 @@ def test_track_a_split_then_evaluate(video, tmp_path, capsys, init):
     assert "sequences, 4 frames" in capsys.readouterr().out
     assert main(["evaluate", str(out / "results")]) == 0
     assert "5°5cm" in capsys.readouterr().out
-    assert main(["track", "--score", str(out / "results"), "--out", str(tmp_path / "s")]) == 0
+    assert main(["track", "--metrics-of", str(out / "results"), "--out", str(tmp_path / "s")]) == 0
     again = json.loads((tmp_path / "s" / "tracking.json").read_text())["metrics"]
     assert again["5deg5cm"] == m["5deg5cm"] and again["id_switches"] == m["id_switches"]
 

@@ -34,7 +34,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--gif", action="store_true", help="with --rgb: also write overlays.gif")
     p.add_argument(
-        "--score",
+        "--metrics-of",
         metavar="RESULTS",
         help="only score a folder of result pickles with the tracking metrics (e.g. `cass "
         "infer`'s per-frame results, whose scenes are sequences) into OUT",
@@ -102,14 +102,14 @@ def run(args) -> int:
         raise InputError(f"--detect-every {args.detect_every}: must be >= 1")
     if args.limit is not None and args.limit < 1:
         raise InputError(f"--limit {args.limit}: expected a positive number of sequences")
-    if args.score is not None:
+    if args.metrics_of is not None:
         from pathlib import Path
 
         from cass.tracking.metrics import evaluate_folder
         from cass.tracking.run import write_reports
 
-        report = evaluate_folder(args.score)
-        report["settings"] = {"results": str(args.score)}
+        report = evaluate_folder(args.metrics_of)
+        report["settings"] = {"results": str(args.metrics_of)}
         write_reports(Path(args.out), report)
         _print(report["metrics"], f"{len(report['sequences'])} sequences", args.out)
         return 0
