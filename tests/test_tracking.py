@@ -29,21 +29,36 @@ DENSE = _box_surface(SIZE, 40000, np.random.default_rng(0))
 RECON = _box_surface(SIZE, 500, np.random.default_rng(1))
 
 
-def _render(poses):
-    """Depth ``(H, W)`` of boxes at ``poses`` (list of (4, 4)) before a wall at 1.2 m, and
-    each box's mask."""
-    depth = np.full((H, W), 1.2)
-    owner = np.zeros((H, W), int)
-    for i, T in enumerate(poses):
-        p = DENSE @ T[:3, :3].T + T[:3, 3]
-        u = np.round(p[:, 0] / p[:, 2] * K[0, 0] + K[0, 2]).astype(int)
-        v = np.round(p[:, 1] / p[:, 2] * K[1, 1] + K[1, 2]).astype(int)
-        ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        for uu, vv, z in zip(u[ok], v[ok], p[ok, 2], strict=True):
-            if z < depth[vv, uu]:
-                depth[vv, uu] = z
-                owner[vv, uu] = i + 1
-    return depth, [owner == i + 1 for i in range(len(poses))]
+def _planes(rng, n=30000):
+    """A back wall and a floor below the objects, in the first camera frame."""
+    wall = np.stack([rng.uniform(-0.7, 0.7, n), rng.uniform(-0.5, 0.15, n), np.full(n, 1.0)], -1)
+    floor = np.stack([rng.uniform(-0.7, 0.7, n), np.full(n, 0.12), rng.uniform(0.3, 1.0, n)], -1)
+    return np.concatenate([wall, floor])
+
+
+BACKGROUND = _planes(np.random.default_rng(2))
+
+
+def _zbuffer(points):
+    p = points[points[:, 2] > 0.05]
+    u = np.round(p[:, 0] / p[:, 2] * K[0, 0] + K[0, 2]).astype(int)
+    v = np.round(p[:, 1] / p[:, 2] * K[1, 1] + K[1, 2]).astype(int)
+    ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    z = np.full((H, W), np.inf)
+    np.minimum.at(z, (v[ok], u[ok]), p[ok, 2])
+    return z
+
+
+def _render(poses, camera=None):
+    """Depth ``(H, W)`` of boxes at ``poses`` (list of (4, 4)) and of the background moved by
+    the camera motion ``camera`` ((4, 4), default: the background stays), and each box's
+    mask."""
+    C = np.eye(4) if camera is None else camera
+    bg = _zbuffer(BACKGROUND @ C[:3, :3].T + C[:3, 3])
+    boxes = [_zbuffer(DENSE @ T[:3, :3].T + T[:3, 3]) for T in poses]
+    depth = np.minimum.reduce([bg, *boxes])
+    masks = [np.isfinite(b) & (b <= depth) for b in boxes]
+    return np.where(np.isfinite(depth), depth, 0.0), masks
 
 
 # seen obliquely, so that three faces constrain the fit
@@ -96,14 +111,15 @@ class FakeSegmenter:
         return [Detection(3, 0.9, m, i + 1) for i, m in enumerate(self.masks) if m.sum() > 20]
 
 
-def _run(motions, *, start_error=None, config=None):
-    """Track boxes moving by ``motions`` (per frame, a list of poses per object)."""
+def _run(motions, *, start_error=None, config=None, cameras=None):
+    """Track boxes at ``motions`` (per frame, a list of poses per object), the background
+    moved by ``cameras`` (per frame, or still)."""
     est, seg = FakeEstimator(), FakeSegmenter()
     tracker = Tracker(est, seg, config=config or TrackerConfig())
     rgb = np.zeros((H, W, 3), np.uint8)
     out = []
     for k, poses in enumerate(motions):
-        depth, masks = _render(poses)
+        depth, masks = _render(poses, None if cameras is None else cameras[k])
         seg.masks = masks
         for i, T in enumerate(poses):
             est.poses[i + 1] = T if (k or start_error is None) else start_error @ T
@@ -117,10 +133,21 @@ def _err(obj: TrackedObject, T):
     return deg, np.linalg.norm(obj.t - T[:3, 3])
 
 
+def _camera(k):
+    """The scene's motion in the camera frame after ``k`` frames of a camera that turns
+    1.5 deg and moves 5 mm per frame."""
+    C = np.eye(4)
+    C[:3, :3] = axis_angle_to_matrix(np.array([0.3, 1, 0.1]) / 1.05 * np.deg2rad(1.5 * k))
+    centre = np.array([0.0, 0.0, 0.6])
+    C[:3, 3] = centre - C[:3, :3] @ centre + (0.005 * k, 0.0, 0.0)
+    return C
+
+
 def test_a_known_camera_motion_is_followed_with_one_id():
-    # the object turns 2 deg and slides 5 mm per frame in the camera frame (a moving camera)
-    frames = [[_pose(2.0 * k, (0.3, 1, 0.1), (0.005 * k, 0.0, 0.6))] for k in range(12)]
-    tracker, est, seg, out = _run(frames)
+    T0 = _pose(0.0)
+    cameras = [_camera(k) for k in range(12)]
+    frames = [[C @ T0] for C in cameras]
+    tracker, est, seg, out = _run(frames, cameras=cameras)
     assert all(len(o) == 1 for o in out)
     assert {o[0].track_id for o in out} == {1}
     for objs, (T,) in zip(out, frames, strict=True):
@@ -132,10 +159,11 @@ def test_a_known_camera_motion_is_followed_with_one_id():
 
 
 def test_the_start_error_of_a_track_is_not_amplified_and_refresh_fixes_it():
-    frames = [[_pose(1.0 * k, (0, 1, 0), (0.0, 0.003 * k, 0.55))] for k in range(12)]
+    cameras = [_camera(k) for k in range(12)]
+    frames = [[C @ _pose(0.0, t=(0.0, 0.0, 0.55))] for C in cameras]
     shift = np.eye(4)
     shift[0, 3] = 0.004
-    _, _, _, out = _run(frames, start_error=shift)
+    _, _, _, out = _run(frames, start_error=shift, cameras=cameras)
     errs = [_err(o[0], T)[1] for o, (T,) in zip(out, frames, strict=True)]
     assert errs[0] == pytest.approx(0.004, abs=1e-6)
     assert max(errs[1:]) < 0.006  # ICP pulls it to the depth, never away
@@ -144,10 +172,11 @@ def test_the_start_error_of_a_track_is_not_amplified_and_refresh_fixes_it():
 
 def test_two_objects_keep_their_ids_and_a_vanished_one_ends():
     cfg = TrackerConfig(max_lost=4, detect_every=3)
-    left = [_pose(1.0 * k, (0, 1, 0), (-0.1 + 0.002 * k, 0.0, 0.6)) for k in range(10)]
-    right = [_pose(-1.0 * k, (1, 0, 0), (0.1 + 0.002 * k, 0.0, 0.65)) for k in range(10)]
+    cameras = [_camera(k) for k in range(10)]
+    left = [C @ _pose(0.0, t=(-0.1, 0.0, 0.6)) for C in cameras]
+    right = [C @ _pose(30.0, t=(0.1, 0.0, 0.65)) for C in cameras]
     frames = [[a, b] if k < 5 else [a] for k, (a, b) in enumerate(zip(left, right, strict=True))]
-    tracker, _, _, out = _run(frames, config=cfg)
+    tracker, _, _, out = _run(frames, config=cfg, cameras=cameras)
     ids = [sorted(o.track_id for o in objs) for objs in out]
     assert ids[:5] == [[1, 2]] * 5
     by_id = {o.track_id: o for o in out[4]}

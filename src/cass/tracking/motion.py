@@ -5,6 +5,8 @@ Objects at rest move in the camera frame only by the camera's own motion, so one
 ``T_k = M T_{k-1}`` (``T`` camera <- object). The tracker predicts the next ``M`` as the last
 one measured, blended with the one before to damp noise, and lets it fade towards rest while
 nothing is seen. At 30 Hz a hand-held camera's motion changes little from frame to frame.
+An object that moves itself keeps its own motion about its centre (:func:`own_motion`),
+applied after the camera's.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-__all__ = ["pose", "blend"]
+__all__ = ["pose", "blend", "own_motion", "apply_own"]
 
 
 def pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -29,4 +31,21 @@ def blend(M_old: np.ndarray, M_new: np.ndarray, weight: float) -> np.ndarray:
     out = np.eye(4)
     out[:3, :3] = Slerp([0.0, 1.0], rots)([weight]).as_matrix()[0]
     out[:3, 3] = (1 - weight) * M_old[:3, 3] + weight * M_new[:3, 3]
+    return out
+
+
+def own_motion(T_new: np.ndarray, T_old: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` an object's own motion from ``T_old`` to ``T_new`` about its centre:
+    ``[R_new R_old^T | t_new - t_old]`` (a turn that does not move the centre)."""
+    V = np.eye(4)
+    V[:3, :3] = T_new[:3, :3] @ T_old[:3, :3].T
+    V[:3, 3] = T_new[:3, 3] - T_old[:3, 3]
+    return V
+
+
+def apply_own(V: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` ``T`` moved by an own motion ``V`` (:func:`own_motion`)."""
+    out = np.eye(4)
+    out[:3, :3] = V[:3, :3] @ T[:3, :3]
+    out[:3, 3] = T[:3, 3] + V[:3, 3]
     return out

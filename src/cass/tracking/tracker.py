@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -38,7 +38,8 @@ from cass.inference.inputs import check_frame, resolve_intrinsics
 from cass.inference.pipeline import Pipeline
 from cass.inference.records import Detection, ObjectEstimate
 from cass.tracking.associate import assign, box_overlap, mask_iou_matrix
-from cass.tracking.motion import blend, pose
+from cass.tracking.egomotion import camera_motion, scene_points
+from cass.tracking.motion import apply_own, blend, own_motion, pose
 from cass.tracking.observe import model_mask, observe
 
 __all__ = ["Tracker", "TrackerConfig", "TrackedObject"]
@@ -85,6 +86,10 @@ class TrackerConfig:
             a good fit.
         near: a depth point within this distance (metres) of the posed reconstruction is
             an inlier of the fit.
+        fit_inliers: a track moved by the camera's motion (and its own) with at least this
+            share of inliers keeps that pose (an object at rest, without jitter); otherwise
+            it is aligned on its own by ICP.
+        scene_points: depth points per frame for the camera's motion.
         velocity_weight: how much of a frame's measured motion enters the velocity.
         max_lost: a track lost this many frames in a row ends.
         coast: a lost track is still reported this many frames.
@@ -113,10 +118,12 @@ class TrackerConfig:
     min_points: int = 30
     min_inliers: float = 0.5
     near: float = 0.012
+    fit_inliers: float = 0.7
+    scene_points: int = 1500
     velocity_weight: float = 0.7
     max_lost: int = 30
     coast: int = 2
-    max_unmatched: int = 5
+    max_unmatched: int = 3
     match_iou: float = 0.3
     reid_iou: float = 0.1
     merge_iou: float = 0.5
@@ -138,6 +145,7 @@ class _Track:
     unmatched: int = 0  # detection rounds in a row without a matching detection
     hits: int = 1
     status: str = "new"
+    V: np.ndarray = field(default_factory=lambda: np.eye(4))  # own motion per frame
     fused: int = 1  # estimates averaged into the pose
     in_view: bool = True
     mask: np.ndarray | None = None
@@ -207,6 +215,7 @@ class Tracker:
         self._last_detect = -(10**9)
         self._lost_since = None  # frame at which some track was first lost
         self.motion = np.eye(4)  # the camera's motion per frame (previous -> current)
+        self._previous = None  # the previous frame's scene points
         self.stats = {"detections": 0, "estimates": 0}
 
     # --- public ------------------------------------------------------------------------
@@ -283,19 +292,23 @@ class Tracker:
         return self.segmenter(rgb, depth)
 
     def _align_all(self, depth: np.ndarray, K: np.ndarray) -> None:
-        """Move every track by the camera's motion, measured by one ICP of all the tracks'
-        reconstructions together (their relative poses stay exactly as they were: a table-
-        snapped rest pose stays upright); a track that this motion does not fit (it moved,
-        or was wrong) is aligned on its own (:meth:`_align_one`)."""
+        """Move every track by the camera's motion, measured on the whole depth map
+        (:mod:`.egomotion`; the tracks' relative poses stay exactly as they were, so a
+        table-snapped rest pose stays upright); a track that this motion does not fit (it
+        moved, or was wrong) is aligned on its own (:meth:`_align_one`)."""
         cfg = self.config
-        tracks = [t for t in self.tracks if not (t.born == self.frame and t.status == "new")]
-        if not tracks:
-            return
-        M_pred = self.motion
-        obs = {}
-        for t in tracks:
+        points = scene_points(depth, K, cfg.scene_points, seed=self.frame)
+        M, found = self.motion, False
+        if self._previous is not None:
+            M, found = camera_motion(self._previous, points, self.motion)
+        self._previous = points
+        self.motion = blend(self.motion, M, cfg.velocity_weight) if found else np.eye(4)
+        for t in self.tracks:
+            if t.born == self.frame and t.status == "new":
+                continue
+            T_moved = apply_own(t.V, M @ t.T)
             o = observe(
-                t.cloud(M_pred @ t.T),
+                t.cloud(T_moved),
                 depth,
                 K,
                 gate=cfg.gate,
@@ -304,35 +317,12 @@ class Tracker:
                 seed=self.frame * 1000 + t.id,
             )
             t.in_view = o.in_view
-            obs[t.id] = o.points
-        steady = [t for t in tracks if t.lost == 0 and len(obs[t.id]) >= cfg.min_points]
-        M = M_pred
-        if steady:
-            res = refine_pose(
-                np.concatenate([t.cloud() for t in steady]),
-                M_pred[:3, :3],
-                M_pred[:3, 3],
-                np.concatenate([obs[t.id] for t in steady]),
-                iterations=cfg.icp_iterations,
-                max_distance=cfg.gate,
-                min_points=cfg.min_points,
-            )
-            if res.inlier_fraction >= cfg.min_inliers:
-                M = pose(res.R, res.t)
-        self.motion = (
-            blend(self.motion, M, cfg.velocity_weight)
-            if steady
-            else blend(self.motion, np.eye(4), 0.5)
-        )
-        for t in tracks:
-            T_moved = M @ t.T
-            if (
-                _inliers(t.cloud(T_moved), obs[t.id], cfg.near) >= cfg.min_inliers
-                and len(obs[t.id]) >= cfg.min_points
-            ):
-                t.T, t.lost, t.status = T_moved, 0, "tracked"
+            enough = len(o.points) >= cfg.min_points
+            if enough and _inliers(t.cloud(T_moved), o.points, cfg.near) >= cfg.fit_inliers:
+                t.T, t.lost, t.status = T_moved, 0, "tracked"  # at rest: the camera moved it
+                t.V = blend(t.V, np.eye(4), 1 - cfg.velocity_weight)
             else:
-                self._align_one(t, T_moved, obs[t.id])
+                self._align_one(t, T_moved, o.points)
 
     def _align_one(self, track: _Track, T_pred: np.ndarray, points: np.ndarray) -> None:
         cfg = self.config
@@ -354,9 +344,12 @@ class Tracker:
             T_new = pose(R, res.t)
             ok = _inliers(track.cloud(T_new), points, cfg.near) >= cfg.min_inliers
         if ok:
+            own = own_motion(T_new, T_pred)  # what the prediction missed
+            track.V = blend(track.V, apply_own(own, track.V), cfg.velocity_weight)
             track.T, track.lost, track.status = T_new, 0, "tracked"
         else:
             track.T = T_pred
+            track.V = blend(track.V, np.eye(4), 0.5)
             track.lost += 1
             track.status = "coasting"
 
