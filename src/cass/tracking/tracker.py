@@ -37,6 +37,7 @@ from cass.inference.icp import refine_pose
 from cass.inference.inputs import check_frame, resolve_intrinsics
 from cass.inference.pipeline import Pipeline
 from cass.inference.records import Detection, ObjectEstimate
+from cass.inference.table import fit_table_plane, rest_on_table
 from cass.tracking.associate import assign, box_overlap, mask_iou_matrix
 from cass.tracking.egomotion import camera_motion, scene_points
 from cass.tracking.motion import apply_own, blend, own_motion, pose
@@ -107,6 +108,14 @@ class TrackerConfig:
         agree_deg, agree_m: a refreshed estimate this close to the track's pose (rotation
             of a symmetric object: its axis) is averaged into it; a farther one replaces it.
         max_fused: the running mean weighs a new estimate at least ``1 / (max_fused + 1)``.
+        table: keep the rest pose of objects the estimator set on the table exact on the
+            table plane fitted in each frame (:meth:`Tracker._snap_to_table`).
+        shift: correct the position of a track moved by the camera's motion by ICP.
+        turn: let ICP also turn a track that the camera's motion does not fit (an object
+            moved by hand); off (default), ICP corrects only its position and its
+            orientation comes from the camera's motion, the table and the network's
+            estimates (on our sequences, where nothing moves, ICP's turns of bowls and
+            laptops did more harm than good).
     """
 
     detect_every: int = 10
@@ -128,11 +137,14 @@ class TrackerConfig:
     reid_iou: float = 0.1
     merge_iou: float = 0.5
     births: bool = True
-    birth_score: float = 0.5
+    birth_score: float = 0.3
     refresh: bool = True
     agree_deg: float = 15.0
     agree_m: float = 0.03
     max_fused: int = 5
+    table: bool = True
+    shift: bool = True
+    turn: bool = False
 
 
 @dataclass
@@ -319,10 +331,48 @@ class Tracker:
             t.in_view = o.in_view
             enough = len(o.points) >= cfg.min_points
             if enough and _inliers(t.cloud(T_moved), o.points, cfg.near) >= cfg.fit_inliers:
-                t.T, t.lost, t.status = T_moved, 0, "tracked"  # at rest: the camera moved it
+                # at rest: the camera moved it; ICP corrects what the camera's measured motion
+                # got wrong in its position, and its turn is kept (a partial view pins the
+                # centre down better than the orientation)
+                if cfg.shift:
+                    T_moved = self._shifted(t, T_moved, o.points)
+                t.T, t.lost, t.status = T_moved, 0, "tracked"
                 t.V = blend(t.V, np.eye(4), 1 - cfg.velocity_weight)
             else:
                 self._align_one(t, T_moved, o.points)
+        self._snap_to_table(depth, K)
+
+    def _snap_to_table(self, depth: np.ndarray, K: np.ndarray) -> None:
+        """Keep the rest pose of every track that the estimator set upright or on its side
+        on the table (:attr:`ObjectEstimate.rest`): the table plane is fitted around the
+        tracks each frame (:func:`cass.inference.table.fit_table_plane`) and each such
+        track turned by the least that makes its rest pose exact on it again, so neither
+        the camera's measured motion nor ICP tilts it."""
+        resting = [t for t in self.tracks if t.estimate.rest is not None and t.lost == 0]
+        masks = [t.mask for t in self.tracks if t.mask is not None and t.mask.any()]
+        if not resting or not masks or not self.config.table:
+            return
+        plane = fit_table_plane(depth, K, masks, seed=self.frame)
+        if plane is None:
+            return
+        for t in resting:
+            R, rest = rest_on_table(t.T[:3, :3], plane)
+            if rest == t.estimate.rest:
+                t.T = pose(R, t.T[:3, 3])
+
+    def _shifted(self, track: _Track, T: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """``T`` with the translation that ICP from it finds (its rotation kept)."""
+        res = refine_pose(
+            track.estimate.recon,
+            T[:3, :3],
+            T[:3, 3],
+            points,
+            iterations=self.config.icp_iterations,
+            max_distance=self.config.gate,
+            min_points=self.config.min_points,
+            lock_weak=_ICP_LOCK_WEAK,
+        )
+        return pose(T[:3, :3], res.t) if res.changed else T
 
     def _align_one(self, track: _Track, T_pred: np.ndarray, points: np.ndarray) -> None:
         cfg = self.config
@@ -338,7 +388,7 @@ class Tracker:
                 min_points=cfg.min_points,
                 lock_weak=_ICP_LOCK_WEAK if track.estimate.class_id == _LAPTOP else 0.0,
             )
-            R = res.R
+            R = res.R if cfg.turn else T_pred[:3, :3]
             if is_symmetric(track.estimate.class_id):  # the spin is unobserved: keep it
                 R = R @ rotation_about_y(_spin(T_pred[:3, :3], R))
             T_new = pose(R, res.t)
