@@ -14,6 +14,7 @@ lies within half the object's box diagonal. Over the ground-truth object-frames:
   matched to (records with ``pred_track_ids`` only);
 - ``identity_kept``: % of the objects (one per sequence and instance) matched in at least
   90% of their frames and to a single track id over the whole sequence;
+- ``no_switch``: % of the objects matched at all that were matched to a single track id;
 - ``jitter_deg`` / ``jitter_mm``: mean frame-to-frame change of the pose error, in the
   object's frame, between consecutive frames matched (to the same track): for an object at
   rest, the frame-to-frame wobble of its estimate (for a symmetric one, of its axis).
@@ -108,6 +109,7 @@ def _summary(rows: list[dict], objects: dict, with_ids: bool) -> dict:
         "jitter_mm": mean(jit_t),
         "id_switches": None,
         "identity_kept": None,
+        "no_switch": None,
     }
     if with_ids:
         out["id_switches"] = int(sum(o["switches"] for o in objects.values()))
@@ -116,6 +118,8 @@ def _summary(rows: list[dict], objects: dict, with_ids: bool) -> dict:
             for o in objects.values()
         ]
         out["identity_kept"] = round(100.0 * np.mean(kept), 2) if kept else None
+        found = [o["switches"] == 0 for o in objects.values() if o["matched"]]
+        out["no_switch"] = round(100.0 * np.mean(found), 2) if found else None
     return out
 
 

@@ -12,6 +12,7 @@ COLUMNS = (
     ("matched", "found %"),
     ("id_switches", "ID switches"),
     ("identity_kept", "ID kept %"),
+    ("no_switch", "no switch %"),
     ("jitter_deg", "jitter °"),
     ("jitter_mm", "jitter mm"),
 )

@@ -160,7 +160,9 @@ def track_split(
     seconds, frames = 0.0, 0
     per_seq_time = {}
     bar = tqdm(total=sum(len(v) for v in seqs.values()), unit="frame", disable=not progress)
+    network_runs = 0
     for scene, refs in seqs.items():
+        network_runs += tracker.stats["estimates"]
         tracker.reset()
         spent = 0.0
         for k, ref in enumerate(refs):
@@ -185,7 +187,9 @@ def track_split(
             if k < overlays:
                 path = out / "overlays" / f"{ref.scene}_{ref.frame}.png"
                 path.parent.mkdir(exist_ok=True)
-                write_rgb_png(path, draw_overlay(record.color, record.intrinsics.K, objects))
+                image = draw_overlay(record.color, record.intrinsics.K, objects)
+                _label_tracks(image, record.intrinsics.K, objects)
+                write_rgb_png(path, image)
             bar.update(1)
         per_seq_time[scene] = (len(refs), spent)
         seconds += spent
@@ -206,7 +210,7 @@ def track_split(
         **pipeline.settings(),
         "sequences": len(seqs),
         "frames": frames,
-        "network_runs": tracker.stats["estimates"],
+        "objects_estimated": network_runs + tracker.stats["estimates"],
     }
     write_reports(out, report)
     return report

@@ -438,9 +438,20 @@ class Tracker:
         cfg = self.config
         dets = [detections[d] for d, _ in todo]
         self.stats["estimates"] += len(dets)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # a detection with too few points is skipped
-            objects = self.estimator.predict(rgb, depth, K, detections=dets, pipeline=self.pipeline)
+        # a refresh of a followed track keeps its reconstruction (fused below): no shape fit
+        refresh = [t is not None and t.lost == 0 for _, t in todo]
+        full = self.pipeline or Pipeline()
+        objects = []
+        for dets_, steps in (
+            ([d for d, r in zip(dets, refresh, strict=True) if not r], full),
+            ([d for d, r in zip(dets, refresh, strict=True) if r], full.replace(shape="network")),
+        ):
+            if dets_:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # a detection with too few points is skipped
+                    objects += self.estimator.predict(
+                        rgb, depth, K, detections=dets_, pipeline=steps
+                    )
         by_mask = {id(o.mask): o for o in objects}
         for (_, track), det in zip(todo, dets, strict=True):
             obj = by_mask.get(id(det.mask))
@@ -513,8 +524,9 @@ class Tracker:
         for t in sorted(self.tracks, key=lambda t: t.id):
             if t.lost > self.config.coast or not t.in_view:
                 continue
-            if t.status != "new" or t.mask is None:
-                t.mask = model_mask(t.cloud(), depth, K, confirm=t.lost == 0)
+            if t.status != "new" or t.mask is None:  # the silhouette (the depth-confirmed
+                # mask is made for matching detections only: it costs ~10 ms a track)
+                t.mask = model_mask(t.cloud(), depth, K, confirm=False)
             e = t.estimate
             fields = {k: getattr(e, k) for k in e.__dataclass_fields__}
             fields.update(R=t.T[:3, :3].copy(), t=t.T[:3, 3].copy(), mask=t.mask)
