@@ -67,6 +67,11 @@ def add_parser(subparsers) -> None:
         action="store_true",
         help="run the network only for new and lost tracks, not at every detection round",
     )
+    p.add_argument(
+        "--refresh-shape",
+        action="store_true",
+        help="refreshes run the shape fit too (slower; default: only new and lost tracks)",
+    )
     p.add_argument("--limit", type=int, metavar="N", help="only the first N sequences")
     p.add_argument(
         "--overlays",
@@ -124,7 +129,12 @@ def run(args) -> int:
     from cass.tracking import TrackerConfig
     from cass.tracking.run import track_images, track_split
 
-    config = replace(TrackerConfig(), detect_every=args.detect_every, refresh=not args.no_refresh)
+    config = replace(
+        TrackerConfig(),
+        detect_every=args.detect_every,
+        refresh=not args.no_refresh,
+        refresh_shape=args.refresh_shape,
+    )
     if args.rgb is not None:
         if args.init != "estimator" or args.segmenter.partition(":")[0] != "builtin":
             raise InputError(

@@ -10,8 +10,10 @@ full length, whatever frames are rendered first.
 Ranges (:class:`PathConfig`): the camera's speed along the orbit is drawn in 0.05-0.3 m/s and
 its turn rate (the azimuth rate, about the scene's vertical axis) is kept within 5-45 deg/s,
 so at a close, high viewpoint the speed can fall below 0.05 m/s; the rate varies by up to
-30% over the sequence. Tremor: about 2 mm of position and 0.3 deg of view direction,
-smoothed over about 0.15 s.
+30% over the sequence. Elevation and distance sway over periods of 4-10 s. Tremor: about
+2 mm of position and 0.3 deg of view direction, smoothed over about 0.15 s. Over 200 paths
+of 60 frames (``benchmarks/camera_paths.py``) the speed between frames is 0.06-0.36 m/s and
+the view turns at 3-49 deg/s (1st to 99th percentile; medians 0.175 m/s and 16.5 deg/s).
 """
 
 from __future__ import annotations

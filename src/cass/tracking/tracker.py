@@ -108,6 +108,10 @@ class TrackerConfig:
         agree_deg, agree_m: a refreshed estimate this close to the track's pose (rotation
             of a symmetric object: its axis) is averaged into it; a farther one replaces it.
         max_fused: the running mean weighs a new estimate at least ``1 / (max_fused + 1)``.
+        replace_after: a track is replaced by a refreshed estimate only after this many
+            estimates in a row disagreed with it (1: the first).
+        refresh_shape: refreshes run the estimator's shape fit too (cameras and laptops;
+            off: refreshes keep the track's reconstruction and skip the dearest step).
         table: keep the rest pose of objects the estimator set on the table exact on the
             table plane fitted in each frame (:meth:`Tracker._snap_to_table`).
         shift: correct the position of a track moved by the camera's motion by ICP.
@@ -142,6 +146,8 @@ class TrackerConfig:
     agree_deg: float = 15.0
     agree_m: float = 0.03
     max_fused: int = 5
+    replace_after: int = 1
+    refresh_shape: bool = False
     table: bool = True
     shift: bool = True
     turn: bool = False
@@ -159,6 +165,7 @@ class _Track:
     status: str = "new"
     V: np.ndarray = field(default_factory=lambda: np.eye(4))  # own motion per frame
     fused: int = 1  # estimates averaged into the pose
+    disagree: int = 0  # refreshed estimates in a row that disagreed with the track
     in_view: bool = True
     mask: np.ndarray | None = None
 
@@ -444,7 +451,10 @@ class Tracker:
         objects = []
         for dets_, steps in (
             ([d for d, r in zip(dets, refresh, strict=True) if not r], full),
-            ([d for d, r in zip(dets, refresh, strict=True) if r], full.replace(shape="network")),
+            (
+                [d for d, r in zip(dets, refresh, strict=True) if r],
+                full if cfg.refresh_shape else full.replace(shape="network"),
+            ),
         ):
             if dets_:
                 with warnings.catch_warnings():
@@ -486,8 +496,12 @@ class Tracker:
             turn = float(np.degrees(rotation_angle(R_old, R_new)))
         far = np.linalg.norm(obj.t - t_old)
         if turn > cfg.agree_deg or far > cfg.agree_m:
-            track.estimate, track.T, track.fused = obj, pose(obj.R, obj.t), 1
+            track.disagree += 1
+            if track.disagree >= cfg.replace_after:
+                track.estimate, track.T, track.fused = obj, pose(obj.R, obj.t), 1
+                track.disagree = 0
             return
+        track.disagree = 0
         w = 1.0 / (track.fused + 1)
         fused = blend(track.T, pose(R_new, obj.t), w)
         size = (1 - w) * track.estimate.size + w * obj.size
