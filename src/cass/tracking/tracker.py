@@ -2,24 +2,29 @@
 
 Per frame:
 
-1. **Predict** every track's pose with its constant-velocity model (:mod:`.motion`).
-2. **Align** its reconstruction to the new depth: the depth points near the predicted, posed
-   reconstruction (:func:`.observe.observe`) and robust point-to-plane ICP
-   (:func:`cass.inference.icp.refine_pose`, few iterations) from the prediction. A fit with
-   too few points, too few inliers or a large residual leaves the track *lost* for the
-   frame (it coasts on its prediction).
-3. **Detect** only every ``detect_every`` frames, or a few frames after a track was lost: the
+1. **Camera motion**: the whole depth map is aligned to the previous frame's
+   (:mod:`.egomotion`), from the motion the constant-velocity model predicts
+   (:mod:`.motion`); every track is moved by it (objects at rest move in the camera frame
+   only by the camera's motion).
+2. **Align**: the depth points near each moved, posed reconstruction
+   (:func:`.observe.observe`) either fit it (the track keeps the moved orientation and ICP,
+   :func:`cass.inference.icp.refine_pose`, corrects its position), or not, and ICP corrects
+   it from there (its position; with ``turn`` also its orientation); too few inliers and the
+   track is *lost* for the frame (it coasts on its prediction).
+3. **Table**: tracks that the estimator set upright or on their side are kept exactly so on
+   the table plane fitted in this frame (:meth:`Tracker._snap_to_table`).
+4. **Detect** every ``detect_every`` frames, or a few frames after a track was lost: the
    segmenter's masks are assigned to the tracks' masks (the depth-confirmed pixels of each
-   projected reconstruction, :func:`.observe.model_mask`) by IoU. A lost track that a
-   detection matches is re-estimated from it by the network and keeps its id; a detection
-   that matches no track is estimated and either re-identifies a lost track of its
-   category whose box it overlaps in 3D, or starts a new track (a birth).
-4. **Merge and end**: two tracks of one category whose boxes overlap are merged into the
+   projected reconstruction, :func:`.observe.model_mask`) by IoU. Matched tracks are
+   re-estimated by the network and the estimate fused into them (:meth:`Tracker._fuse`); a
+   detection that matches no track is estimated and either re-identifies a lost track of
+   its category whose box it overlaps in 3D, or starts a new track (a birth).
+5. **Merge and end**: two tracks of one category whose boxes overlap are merged into the
    older; a track lost for ``max_lost`` frames, or missed by ``max_unmatched`` detection
    rounds in a row, ends.
 
-The network runs only at births and re-estimates: a track's reconstruction, size and
-category come from the estimate that started it.
+A track's reconstruction and category come from the estimate that started it (or the last
+one that replaced it); its size is the running mean of the estimates fused into it.
 """
 
 from __future__ import annotations
