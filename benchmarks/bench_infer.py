@@ -7,17 +7,17 @@ frames/s end to end.
 
 Frames are generated on the fly (test split, unseen instances) with exactly ``--objects``
 annotated objects each where the scene allows it. Per frame and backend (the backends
-alternate frame by frame, so that both see the same machine): the builtin segmenter on
-the full 640x480 frame, then the estimator on the ground-truth masks of the frame's
-objects (so every frame has the same object count), then ICP, then the shape fit (each
-call of :func:`~cass.inference.shape_fit.fit_shape` that ``--shape fit:camera,laptop``
-makes, timed on its own), then the table snap (``level``: plane fit and rest-pose turns;
+alternate frame by frame, so that both see the same machine): the builtin segmenter on the
+full 640x480 frame, then the estimator on the ground-truth masks of the frame's objects
+(so every frame has the same object count), then ICP, then the shape fit (each call of
+:func:`~cass.inference.shape_fit.fit_shape` that the default pipeline makes on cameras and
+laptops, timed on its own), then the table snap (``level``: plane fit and rest-pose turns;
 ``snap`` adds the end network's answer for each lying bottle, can and mug, the ICP that
 lays a bottle or can on its end and the handle turn of mugs, each call timed on its own),
 then the box growing. Medians over ``--frames`` frames after 2 warm-up frames. "per object
 (batch 1)" runs each object alone; "segment + estimate" is the default pipeline without
-ICP, and once more with the shape fit of cameras and laptops. The shape fit's decoder
-runs in torch under both backends.
+ICP, and once more without the shape fit. The shape fit's decoder runs in torch under both
+backends.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from cass.inference.pipeline import Pipeline
 from cass.inference.segmenters import BuiltinFrameSegmenter, GtSegmenter
 from cass.threads import set_threads
 
-STEPS = ("segment", "estimate", "icp", "table", "box", "single", "total", "total_fit")
+STEPS = ("segment", "estimate", "icp", "table", "box", "single", "total", "total_no_fit")
 
 
 def _ms(fn, *args, **kwargs) -> float:
@@ -79,8 +79,8 @@ def _frame_rows(est, seg, gt, rec, n_objects: int) -> dict[str, float]:
     t_table = _ms(est.predict, *img, detections=dets, pipeline=alone.replace(table="level"))
     t_box = _ms(est.predict, *img, detections=dets, pipeline=alone.replace(box="grow"))
     t_default = _ms(est.predict, *img, detections=dets, pipeline=Pipeline(refine="none"))
-    fit = Pipeline(refine="none", shape="fit:camera,laptop")
-    t_fit = _ms(est.predict, *img, detections=dets, pipeline=fit)
+    no_fit = Pipeline(refine="none", shape="network")
+    t_no_fit = _ms(est.predict, *img, detections=dets, pipeline=no_fit)
     singles = [_ms(est.predict, *img, detections=[d], pipeline=alone) for d in dets]
     return {
         "segment": t_seg,
@@ -90,7 +90,7 @@ def _frame_rows(est, seg, gt, rec, n_objects: int) -> dict[str, float]:
         "box": t_box - t_est,
         "single": statistics.median(singles),
         "total": t_seg + t_default,
-        "total_fit": t_seg + t_fit,
+        "total_no_fit": t_seg + t_no_fit,
     }
 
 
@@ -181,7 +181,7 @@ def main() -> None:
     each_call("handle turn, per mug", "face_handle")
     step("box growing, per object", "box", n)
     step("segment + estimate, default pipeline, per frame", "total", fps=True)
-    step("the same with the shape fit of cameras and laptops", "total_fit", fps=True)
+    step("the same without the shape fit (`--shape network`)", "total_no_fit", fps=True)
     if len(backends) == 2:
         a, b = backends
         ratio = med[a]["total"] / med[b]["total"]
