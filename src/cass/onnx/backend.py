@@ -166,6 +166,7 @@ def use_onnx(estimator=None, segmenter=None, folder: str | Path | None = None) -
             from ``folder``, damaged, or exported from other weights (naming both).
     """
     require_onnxruntime()
+    ready = []  # every graph is checked before any is attached
     for graph, weights, extra, attach, device in _targets(estimator, segmenter):
         where = Path(folder) if folder is not None else _cache_folder(graph, weights, extra)
         if folder is None and not (where / f"{graph.kind}.json").is_file():
@@ -183,7 +184,9 @@ def use_onnx(estimator=None, segmenter=None, folder: str | Path | None = None) -
                 f"{record['path']} votes at {record.get('votes')} points, this estimator at "
                 f"{extra['votes']}; export with the same --votes"
             )
-        attach(OnnxGraph(record, device))
+        ready.append((attach, OnnxGraph(record, device)))
+    for attach, onnx_graph in ready:
+        attach(onnx_graph)
     if estimator is not None:
         estimator.backend = "onnx"
     if segmenter is not None:
