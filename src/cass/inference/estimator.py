@@ -238,12 +238,9 @@ class Estimator:
             ends = EndClassifier.from_file(ends_file, _device(device))
         est = cls(net, cats, spec, _device(device), end_network=ends, votes=votes)
         est.source = str(path)
-        from cass.onnx import check_backend, use_onnx
+        from cass.onnx import apply_backend
 
-        if check_backend(backend) == "onnx":
-            use_onnx(estimator=est, folder=onnx_dir)
-        elif onnx_dir is not None:
-            raise InputError(f"onnx_dir {onnx_dir}: only used with backend 'onnx'")
+        apply_backend(backend, onnx_dir, estimator=est)
         return est
 
     def predict(

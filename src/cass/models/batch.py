@@ -41,7 +41,38 @@ from cass.categories import is_symmetric
 from cass.errors import InputError
 from cass.losses import quaternion_to_matrix
 
-__all__ = ["KEYS_PREDICT", "KEYS_SHAPES", "KEYS_STAGE", "check_batch", "example_batch"]
+__all__ = [
+    "KEYS_PREDICT",
+    "KEYS_SHAPES",
+    "KEYS_STAGE",
+    "STAGES",
+    "check_batch",
+    "check_class_id",
+    "check_stage",
+    "example_batch",
+]
+
+STAGES = (1, 2, 3)
+
+
+def check_stage(stage: int) -> None:
+    """Refuse a training stage other than 1, 2 or 3 (one line)."""
+    if stage not in STAGES or isinstance(stage, bool):
+        raise InputError(f"stage: expected 1, 2 or 3, got {stage!r}")
+
+
+def check_class_id(class_id: Tensor, B: int, num_classes: int) -> None:
+    """Refuse ``class_id`` unless it is a ``(B,)`` long tensor of ids in ``1..num_classes``."""
+    if tuple(class_id.shape) != (B,) or class_id.dtype != torch.long:
+        raise InputError(
+            f"class_id: expected a long tensor of shape ({B},), got {class_id.dtype} "
+            f"{tuple(class_id.shape)}"
+        )
+    if B and (int(class_id.min()) < 1 or int(class_id.max()) > num_classes):
+        raise InputError(
+            f"class_id: expected ids in 1..{num_classes}, got {sorted(set(class_id.tolist()))}"
+        )
+
 
 #: keys :meth:`cass.models.CassNet.predict` needs
 KEYS_PREDICT = ("rgb", "choose", "points", "class_id")

@@ -36,7 +36,13 @@ from cass.losses import (
     rotation_loss,
     view_canonical_flip,
 )
-from cass.models.batch import KEYS_PREDICT, KEYS_SHAPES, KEYS_STAGE, check_batch
+from cass.models.batch import (
+    KEYS_PREDICT,
+    KEYS_SHAPES,
+    KEYS_STAGE,
+    check_batch,
+    check_stage,
+)
 from cass.models.config import ModelConfig
 from cass.models.folding import FoldingDecoder
 from cass.models.photometric import PhotometricFeature
@@ -47,8 +53,6 @@ from cass.models.vae import Latent, ShapeVAE
 from cass.models.votes import pool_votes
 
 __all__ = ["CassNet", "VOTE_KEYS", "count_parameters", "pool_prediction"]
-
-STAGES = (1, 2, 3)
 
 
 class _Pose(NamedTuple):
@@ -154,7 +158,7 @@ class CassNet(nn.Module):
         Returns:
             The modules, each a direct child of this network.
         """
-        _check_stage(stage)
+        check_stage(stage)
         one = [self.vae, self.decoder, self.rgbd_encoder]
         two: list[nn.Module] = [self.pho_feature, self.pose_head]
         if self.geo_encoder is not None:
@@ -176,7 +180,7 @@ class CassNet(nn.Module):
         Args:
             stage: 1, 2 or 3.
         """
-        _check_stage(stage)
+        check_stage(stage)
         self._stage = stage
         trainable = {id(p) for m in self.stage_modules(stage) for p in m.parameters()}
         for p in self.parameters():
@@ -240,7 +244,7 @@ class CassNet(nn.Module):
         statistics of stage 1, the only stage in which the encoder sees one input. Its
         affine weights still train. Other stages and modules: none.
         """
-        _check_stage(stage)
+        check_stage(stage)
         if stage != 3 or self.geo_encoder is not None:
             return []
         return [
@@ -286,7 +290,7 @@ class CassNet(nn.Module):
         Raises:
             InputError: on a bad stage, a stage other than the one set, or a bad batch.
         """
-        _check_stage(stage)
+        check_stage(stage)
         if self._stage is not None and stage != self._stage:
             raise InputError(
                 f"forward(stage={stage}) but set_stage({self._stage}) is in effect; call "
@@ -412,12 +416,12 @@ class CassNet(nn.Module):
             head = self.pose_head(features, batch["class_id"])
             return _Pose(head.R, centroid + head.offset)
         border = _border_features(batch) if self.cfg.border_inputs else None
-        if self.pose_head.training and self.cfg.dense_points < points.shape[1]:
-            pick = torch.randperm(points.shape[1], device=points.device)[: self.cfg.dense_points]
-            points, per_point, pixels = points[:, pick], per_point[:, :, pick], pixels[:, :, pick]
-            border = None if border is None else border[:, :, pick]
-        elif not self.pose_head.training and votes and votes < points.shape[1]:
-            pick = torch.linspace(0, points.shape[1] - 1, votes, device=points.device).long()
+        P, pick = points.shape[1], None
+        if self.pose_head.training and self.cfg.dense_points < P:
+            pick = torch.randperm(P, device=points.device)[: self.cfg.dense_points]
+        elif not self.pose_head.training and votes and votes < P:
+            pick = torch.linspace(0, P - 1, votes, device=points.device).long()
+        if pick is not None:
             points, per_point, pixels = points[:, pick], per_point[:, :, pick], pixels[:, :, pick]
             border = None if border is None else border[:, :, pick]
         head = self.pose_head(
@@ -512,13 +516,13 @@ class CassNet(nn.Module):
         rgbd = self.rgbd_encoder(batch["rgb"], batch["choose"], batch["points"])
         pose = self._pose_votes(batch, rgbd, votes)
         if pose.votes is None:
-            votes = (pose.R[:, None], pose.t[:, None], pose.t.new_ones(pose.t.shape[0], 1))
+            cast = (pose.R[:, None], pose.t[:, None], pose.t.new_ones(pose.t.shape[0], 1))
         else:
-            votes = (pose.votes.R, pose.votes.offset, pose.votes.confidence)
+            cast = (pose.votes.R, pose.votes.offset, pose.votes.confidence)
         return {
             "recon": self.decoder(rgbd.mu),
             "code": rgbd.mu,
-            **dict(zip(VOTE_KEYS, votes, strict=True)),
+            **dict(zip(VOTE_KEYS, cast, strict=True)),
         }
 
 
@@ -568,11 +572,6 @@ def _eval_mode(module: nn.Module):
     finally:
         for m, mode in modes:
             m.train(mode)
-
-
-def _check_stage(stage: int) -> None:
-    if stage not in STAGES or isinstance(stage, bool):
-        raise InputError(f"stage: expected 1, 2 or 3, got {stage!r}")
 
 
 def _mixed_kl(lats: list[Latent]) -> Tensor:

@@ -32,13 +32,11 @@ from torch import Tensor, nn
 from cass.errors import InputError
 from cass.geometry.alignment import ransac_umeyama
 from cass.losses import nocs_map_loss, nocs_targets
-from cass.models.batch import KEYS_PREDICT, KEYS_STAGE, check_batch
+from cass.models.batch import KEYS_PREDICT, KEYS_STAGE, check_batch, check_class_id, check_stage
 from cass.models.config import ModelConfig
 from cass.models.photometric import PhotometricCNN
 
 __all__ = ["NocsNet", "fit_nocs_pose"]
-
-STAGES = (1, 2, 3)
 
 
 class NocsNet(nn.Module):
@@ -54,10 +52,6 @@ class NocsNet(nn.Module):
     :meth:`forward` takes the batches of stages 2 and 3 (:mod:`cass.models.batch`, plus
     ``size``); :meth:`predict` those of :meth:`cass.models.CassNet.predict`.
     """
-
-    #: the Estimator and the validator take the returned ``t`` and ``size`` as the box
-    #: (NOCS's box is centred on the NOCS origin), not the box of ``recon``
-    size_from_recon = False
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -83,12 +77,12 @@ class NocsNet(nn.Module):
 
     def stage_modules(self, stage: int) -> list[nn.Module]:
         """Every module, in every stage (1, 2 or 3)."""
-        _check_stage(stage)
+        check_stage(stage)
         return [self.cnn, self.head]
 
     def set_stage(self, stage: int) -> None:
         """Train ``stage`` (everything trains in every stage)."""
-        _check_stage(stage)
+        check_stage(stage)
         self._stage = stage
         for p in self.parameters():
             p.requires_grad_(True)
@@ -100,12 +94,8 @@ class NocsNet(nn.Module):
         Args:
             batch: ``rgb (B,3,S,S)``, ``choose (B,P)``, ``class_id (B,)`` (1..num_classes).
         """
+        check_class_id(batch["class_id"], len(batch["rgb"]), self.cfg.num_classes)
         cid = batch["class_id"]
-        if cid.numel() and (int(cid.min()) < 1 or int(cid.max()) > self.cfg.num_classes):
-            raise InputError(
-                f"class_id: expected ids in 1..{self.cfg.num_classes}, got "
-                f"[{int(cid.min())}, {int(cid.max())}]"
-            )
         pixels = self.cnn.at_pixels(batch["rgb"], batch["choose"])  # (B, C, P)
         maps = self.head(pixels)  # (B, 3 * K, P)
         B, _, P = maps.shape
@@ -124,7 +114,7 @@ class NocsNet(nn.Module):
         Returns:
             ``"loss"`` and ``"nocs"`` (detached).
         """
-        _check_stage(stage)
+        check_stage(stage)
         if self._stage is not None and stage != self._stage:
             raise InputError(f"forward(stage={stage}) but set_stage({self._stage}) is in effect")
         check_batch(batch, (*KEYS_STAGE[2], "size"))
@@ -147,15 +137,19 @@ class NocsNet(nn.Module):
             (B,3)`` metres, ``"recon" (B,P,3)`` the predicted coordinates in metres
             (``s x``: the observed part of the object in its own frame), ``"code" (B,0)``
             (no shape code), ``"confidence" (B,)`` the fit's inlier share, and
-            ``"box_centred" (B,)`` true (see :attr:`size_from_recon`).
+            ``"box_centred" (B,)`` true: ``t`` and ``size`` are the box (NOCS's box is
+            centred on the NOCS origin), not the box of ``recon``.
         """
         check_batch(batch, KEYS_PREDICT)
         coords = self.coordinates(batch)
         x = coords.double().cpu().numpy()
         pts = batch["points"].double().cpu().numpy()
-        rng = np.random.default_rng(seed)
+        iters = self.cfg.nocs_ransac_iterations
+        # each object draws from its own generator (seeded by its place in the batch), not
+        # from what the objects before it left of a shared one
         fits = [
-            fit_nocs_pose(x[b], pts[b], rng, self.cfg.nocs_ransac_iterations) for b in range(len(x))
+            fit_nocs_pose(x[b], pts[b], np.random.default_rng([seed, b]), iters)
+            for b in range(len(x))
         ]
         dev, dt = coords.device, coords.dtype
 
@@ -204,8 +198,3 @@ def fit_nocs_pose(
     inl = fit.inliers if fit.inliers.sum() >= 3 else np.ones(P, bool)
     size = 2.0 * s * np.abs(coords[inl]).max(0)
     return fit.R, fit.t, size, s * coords, float(fit.inliers.mean())
-
-
-def _check_stage(stage: int) -> None:
-    if stage not in STAGES or isinstance(stage, bool):
-        raise InputError(f"stage: expected 1, 2 or 3, got {stage!r}")

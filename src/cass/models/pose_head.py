@@ -20,6 +20,7 @@ from torch import Tensor, nn
 
 from cass.errors import InputError
 from cass.losses import quaternion_to_matrix, rotation_6d_to_matrix
+from cass.models.batch import check_class_id
 from cass.models.config import ROTATIONS
 
 __all__ = ["PoseHead", "PoseOutput", "DensePoseHead", "DenseOutput"]
@@ -62,18 +63,6 @@ def _to_matrix(raw: Tensor, representation: str) -> Tensor:
     else:
         R = quaternion_to_matrix(raw / raw.norm(dim=1, keepdim=True).clamp_min(1e-8))
     return R.view(*lead, 3, 3)
-
-
-def _check_class_id(class_id: Tensor, B: int, num_classes: int) -> None:
-    if tuple(class_id.shape) != (B,) or class_id.dtype != torch.long:
-        raise InputError(
-            f"class_id: expected a long tensor of shape ({B},), got {class_id.dtype} "
-            f"{tuple(class_id.shape)}"
-        )
-    if B and (int(class_id.min()) < 1 or int(class_id.max()) > num_classes):
-        raise InputError(
-            f"class_id: expected ids in 1..{num_classes}, got {sorted(set(class_id.tolist()))}"
-        )
 
 
 def _branch(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
@@ -131,7 +120,7 @@ class PoseHead(nn.Module):
                 f"PoseHead: expected features of shape (B, {self.in_dim}), got "
                 f"{tuple(features.shape)}"
             )
-        _check_class_id(class_id, B, self.num_classes)
+        check_class_id(class_id, B, self.num_classes)
         x = features.unsqueeze(2)  # (B, F, 1)
         rows = torch.arange(B, device=features.device)
         k = class_id - 1
@@ -236,7 +225,7 @@ class DensePoseHead(nn.Module):
                 f"DensePoseHead: expected point features of shape ({B}, {self.point_dim}, S), "
                 f"S > 0, got {tuple(point_features.shape)}"
             )
-        _check_class_id(class_id, B, self.num_classes)
+        check_class_id(class_id, B, self.num_classes)
         S = point_features.shape[2]
         parts = [point_features]  # the per-point inputs, without the global features
         for name, width, extra in (

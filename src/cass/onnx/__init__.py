@@ -8,6 +8,6 @@
 backend="onnx")`` and ``BuiltinSegmenter.from_checkpoint(backend="onnx")`` call it).
 """
 
-from cass.onnx.backend import BACKENDS, cache_root, check_backend, export_onnx, use_onnx
+from cass.onnx.backend import BACKENDS, apply_backend, cache_root, export_onnx, use_onnx
 
-__all__ = ["BACKENDS", "cache_root", "check_backend", "export_onnx", "use_onnx"]
+__all__ = ["BACKENDS", "apply_backend", "cache_root", "export_onnx", "use_onnx"]

@@ -27,17 +27,24 @@ from cass.onnx.graphs import (
 )
 from cass.onnx.runtime import OnnxGraph, require_onnxruntime
 
-__all__ = ["BACKENDS", "cache_root", "export_onnx", "use_onnx", "check_backend"]
+__all__ = ["BACKENDS", "apply_backend", "cache_root", "export_onnx", "use_onnx"]
 
 BACKENDS = ("torch", "onnx")
 EXPORT_FRAME = (480, 640)  # the frame size the segmenter is traced at (any size then runs)
 
 
-def check_backend(backend: str) -> str:
-    """``backend`` if it is one of :data:`BACKENDS`, else one clear line."""
+def apply_backend(
+    backend: str, onnx_dir: str | Path | None = None, estimator=None, segmenter=None
+) -> None:
+    """What ``from_checkpoint(backend=..., onnx_dir=...)`` of an estimator or a segmenter
+    does: nothing for ``"torch"``, :func:`use_onnx` for ``"onnx"``; one clear line for
+    another backend, or an ``onnx_dir`` without ``"onnx"``."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r}: expected one of {list(BACKENDS)}")
-    return backend
+    if backend == "onnx":
+        use_onnx(estimator=estimator, segmenter=segmenter, folder=onnx_dir)
+    elif onnx_dir is not None:
+        raise InputError(f"onnx_dir {onnx_dir}: only used with backend 'onnx'")
 
 
 def cache_root() -> Path:

@@ -79,9 +79,9 @@ def _onnx_bytes(graph: Graph) -> bytes:
 def _check(graph: Graph, data: bytes) -> float:
     """The largest absolute difference between onnxruntime and torch on the example
     inputs; raises when it exceeds :data:`CHECK_TOLERANCE`."""
-    from cass.onnx.runtime import session_from_bytes
+    from cass.onnx.runtime import make_session
 
-    session = session_from_bytes(data)
+    session = make_session(data)
     feeds = {k: v.numpy() for k, v in graph.inputs.items()}
     got = session.run(list(graph.outputs), feeds)
     with torch.no_grad():

@@ -6,7 +6,7 @@ import torch
 
 from cass.errors import InputError
 
-__all__ = ["PIP_HINT", "require_onnxruntime", "session_from_bytes", "OnnxGraph"]
+__all__ = ["PIP_HINT", "require_onnxruntime", "make_session", "OnnxGraph"]
 
 PIP_HINT = "pip install 'cass[onnx]'"
 
@@ -29,8 +29,8 @@ def _providers(ort, device: str) -> list[str]:
     return ["CPUExecutionProvider"]
 
 
-def session_from_bytes(model, device: str = "cpu", threads: int | None = None):
-    """An onnxruntime session of ``model`` (a path or the serialised bytes), with
+def make_session(model, device: str = "cpu", threads: int | None = None):
+    """An onnxruntime inference session of ``model`` (a path or the serialised bytes), with
     ``threads`` intra-op threads (default: torch's current thread count, which the
     commands' ``--threads`` sets)."""
     ort = require_onnxruntime()
@@ -54,7 +54,7 @@ class OnnxGraph:
         self.record = record
         self.inputs = tuple(record["inputs"])
         self.outputs = tuple(record["outputs"])
-        self.session = session_from_bytes(record["path"], device)
+        self.session = make_session(record["path"], device)
 
     def __call__(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
         feeds = {

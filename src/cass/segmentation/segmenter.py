@@ -110,12 +110,9 @@ class BuiltinSegmenter:
             score_threshold = float(data.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
         seg = cls(net, input_cfg, post, score_threshold, device, category)
         seg.source = str(path)
-        from cass.onnx import check_backend, use_onnx
+        from cass.onnx import apply_backend
 
-        if check_backend(backend) == "onnx":
-            use_onnx(segmenter=seg, folder=onnx_dir)
-        elif onnx_dir is not None:
-            raise InputError(f"onnx_dir {onnx_dir}: only used with backend 'onnx'")
+        apply_backend(backend, onnx_dir, segmenter=seg)
         return seg
 
     @torch.inference_mode()
