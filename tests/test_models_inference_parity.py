@@ -39,13 +39,7 @@ TINY = [
 TINY_IDS = ["dense", "dense_pixels", "dense_border", "dense_no_dm_max", "global"]
 
 
-@pytest.fixture(autouse=True)
-def _seed_and_one_thread():
-    torch.manual_seed(0)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # the inference default
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("seed_one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -24,15 +24,7 @@ CFG = ModelConfig.tiny()
 N, M, P = CFG.latent_dim, CFG.n_points, CFG.n_obs_points
 
 
-@pytest.fixture(autouse=True)
-def _seed_and_one_thread():
-    # tiny models gain nothing from threads, and on a shared 2-core machine two threads
-    # contending with another process make these steps ten times slower
-    torch.manual_seed(0)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("seed_one_thread")
 
 
 def _modes(module):

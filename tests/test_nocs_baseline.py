@@ -11,14 +11,7 @@ from cass.losses import nocs_map_loss, nocs_targets
 from cass.models import ModelConfig, NocsNet, build_net, example_batch
 from cass.models.nocs_net import fit_nocs_pose
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    torch.manual_seed(0)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("seed_one_thread")
 
 
 def cfg(**kw):

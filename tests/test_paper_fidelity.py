@@ -8,14 +8,7 @@ from torch import nn
 from cass.errors import InputError
 from cass.models import CassNet, ModelConfig, example_batch
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    torch.manual_seed(0)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("seed_one_thread")
 
 
 def _running(module: nn.Module) -> dict[str, torch.Tensor]:
