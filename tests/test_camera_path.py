@@ -28,8 +28,8 @@ def test_same_seed_same_path_other_seed_other_path():
     c = camera_path(_scene(), np.random.default_rng(8), 60)
     assert np.array_equal(a, b)
     assert not np.allclose(a, c)
-    # a longer sequence starts with a different draw of the tremor, but is as valid
-    assert camera_path(_scene(), np.random.default_rng(7), 90).shape == (90, 4, 4)
+    # a longer sequence starts with a different draw of the tremor
+    assert not np.allclose(camera_path(_scene(), np.random.default_rng(7), 90)[:60], a)
 
 
 def test_paths_are_smooth_and_within_the_documented_ranges():

@@ -50,8 +50,9 @@ def test_track_a_split_then_evaluate(video, tmp_path, capsys, init):
     assert main(argv) == 0
     report = json.loads((out / "tracking.json").read_text())
     m = report["metrics"]
-    for key in ("5deg5cm", "rot_deg", "trans_cm", "iou25", "id_switches", "frames_per_second"):
-        assert key in m
+    for key in ("5deg5cm", "iou25"):
+        assert 0.0 <= m[key] <= 100.0, key
+    assert m["rot_deg"] >= 0.0 and m["trans_cm"] >= 0.0 and m["id_switches"] >= 0
     assert m["object_frames"] > 0 and m["frames_per_second"] > 0
     assert list(report["sequences"]) == ["00000"]
     assert report["settings"]["init"] == init
@@ -86,7 +87,7 @@ def test_track_own_frames_writes_json_overlays_and_a_gif(video, tmp_path, capsys
     frames = sorted((out / "frames").glob("*.json"))
     assert len(frames) == 4
     first = json.loads(frames[0].read_text())
-    assert all("track_id" in o for o in first["objects"])
+    assert first["objects"] and all("track_id" in o for o in first["objects"])
     assert len(list((out / "overlays").glob("*.png"))) == 4
     assert (out / "overlays.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     assert "4 frames" in capsys.readouterr().out

@@ -8,8 +8,9 @@ import pytest
 from cass.errors import InputError
 from cass.geometry.rotations import axis_angle_to_matrix
 from cass.inference.records import Detection, ObjectEstimate
+from cass.segmentation.metrics import mask_ious
 from cass.tracking import TrackedObject, Tracker, TrackerConfig
-from cass.tracking.associate import assign, mask_iou_matrix
+from cass.tracking.associate import assign
 from cass.tracking.observe import model_mask
 
 K = np.array([[200.0, 0, 79.5], [0, 200.0, 59.5], [0, 0, 1]])
@@ -80,6 +81,9 @@ class FakeEstimator:
     def __init__(self):
         self.poses = {}
         self.calls = 0
+
+    def resolve(self, pipeline):
+        return pipeline  # no model whose "auto" steps need resolving
 
     def predict(self, rgb, depth, K, detections, pipeline=None):
         self.calls += 1
@@ -192,10 +196,10 @@ def test_model_mask_and_association():
     depth, (mask,) = _render([T])
     cloud = RECON @ T[:3, :3].T + T[:3, 3]
     mm = model_mask(cloud, depth, K)
-    iou = mask_iou_matrix([mask], [mm])[0, 0]
+    iou = mask_ious(mask[None], mm[None])[0, 0]
     assert iou > 0.7
     empty = np.zeros_like(mask)
-    assert mask_iou_matrix([mask, empty], [mm]).shape == (2, 1)
+    np.testing.assert_allclose(mask_ious(np.array([mask, empty]), mm[None])[:, 0], [iou, 0.0])
     assert assign(np.array([[0.9, 0.2], [0.8, 0.1]]), 0.3) == [(0, 0)]
     assert assign(np.array([[0.5, 0.6], [0.7, 0.1]]), 0.3) == [(0, 1), (1, 0)]
 

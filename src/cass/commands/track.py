@@ -149,7 +149,7 @@ def run(args) -> int:
         from cass.inference.segmenters import make_segmenter
 
         segmenter = make_segmenter(args.segmenter, str(estimator.device)).segmenter
-        pipeline = estimator.resolve(Pipeline.from_args(args).for_segmenter("builtin"))
+        pipeline = Pipeline.from_args(args)  # the Tracker resolves it
         summary = track_images(
             estimator,
             rgb,

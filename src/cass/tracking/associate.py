@@ -9,27 +9,12 @@ tracks that came to describe one object.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from cass.geometry.boxes import box_iou
 
-__all__ = ["mask_iou_matrix", "assign", "box_overlap"]
-
-
-def mask_iou_matrix(a: Sequence[np.ndarray], b: Sequence[np.ndarray]) -> np.ndarray:
-    """``(len(a), len(b))`` IoU of every pair of ``(H, W)`` bool masks."""
-    out = np.zeros((len(a), len(b)))
-    if not len(a) or not len(b):
-        return out
-    A = np.stack([m.ravel() for m in a]).astype(np.float32)
-    B = np.stack([m.ravel() for m in b]).astype(np.float32)
-    inter = A @ B.T
-    union = A.sum(1)[:, None] + B.sum(1)[None] - inter
-    np.divide(inter, union, out=out, where=union > 0)
-    return out
+__all__ = ["assign", "box_overlap"]
 
 
 def assign(score: np.ndarray, threshold: float) -> list[tuple[int, int]]:

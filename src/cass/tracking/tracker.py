@@ -43,7 +43,8 @@ from cass.inference.inputs import check_frame, resolve_intrinsics
 from cass.inference.pipeline import Pipeline
 from cass.inference.records import Detection, ObjectEstimate
 from cass.inference.table import fit_table_plane, rest_on_table
-from cass.tracking.associate import assign, box_overlap, mask_iou_matrix
+from cass.segmentation.metrics import mask_ious
+from cass.tracking.associate import assign, box_overlap
 from cass.tracking.egomotion import camera_motion, scene_points
 from cass.tracking.motion import apply_own, blend, own_motion, pose
 from cass.tracking.observe import model_mask, observe
@@ -228,7 +229,10 @@ class Tracker:
         self.estimator = estimator
         self.segmenter = segmenter
         self.config = config
-        self.pipeline = pipeline
+        # the steps that will run (as Estimator.resolve says), so that the API, the
+        # benchmark and `cass track` run the same ones
+        name = getattr(segmenter, "name", "")
+        self.pipeline = estimator.resolve((pipeline or Pipeline()).for_segmenter(name))
         self.reset()
 
     def reset(self) -> None:
@@ -419,7 +423,9 @@ class Tracker:
         cfg = self.config
         for t in self.tracks:
             t.mask = model_mask(t.cloud(), depth, K, confirm=t.lost == 0)
-        iou = mask_iou_matrix([d.mask for d in detections], [t.mask for t in self.tracks])
+        iou = mask_ious(
+            np.array([d.mask for d in detections]), np.array([t.mask for t in self.tracks])
+        )
         same = np.array(
             [[d.class_id == t.estimate.class_id for t in self.tracks] for d in detections],
             bool,
@@ -452,7 +458,7 @@ class Tracker:
         self.stats["estimates"] += len(dets)
         # a refresh of a followed track keeps its reconstruction (fused below): no shape fit
         refresh = [t is not None and t.lost == 0 for _, t in todo]
-        full = self.pipeline or Pipeline()
+        full = self.pipeline
         objects = []
         for dets_, steps in (
             ([d for d, r in zip(dets, refresh, strict=True) if not r], full),
