@@ -3,8 +3,8 @@ session is made) and numpy's BLAS.
 
 These networks and the steps after them work on small tensors, for which more threads
 mostly add waiting: on a 2-core machine one thread was faster than two, and numpy's BLAS
-left at its default (one thread per core) slowed the pipeline by about 15% beside other
-work (docs/results.md, Speed).
+left at its default (one thread per core) slowed the steps after the networks whenever
+other work shared the cores (docs/results.md, Speed).
 """
 
 from __future__ import annotations

@@ -81,7 +81,7 @@ SHAPE_HELP = (
     "'fit': move each reconstruction's code in the shape space, and its pose, until the "
     "posed cloud passes through the object's depth points (cass.inference.shape_fit), for "
     "every object or, as 'fit:laptop', for those categories only; 'network': the RGB-D "
-    "encoder's reconstruction as it is (faster by about 90 ms per camera or laptop); default "
+    "encoder's reconstruction as it is (faster by about 100 ms per camera or laptop); default "
     "'auto': fit:"
     + ",".join(SHAPE_FIT_CATEGORIES)
     + " (those of them the model has), else network"

@@ -37,7 +37,7 @@ __all__ = [
     "FIT_TEMPLATE_POINTS",
 ]
 
-# 20 steps of 128 points kept the gain of 40 of 256 at 0.36x the time (docs/results.md)
+# 20 steps of 128 points kept the gain of 40 of 256 on val at 0.43x the time (docs/results.md)
 FIT_STEPS = 20  # Adam steps per object
 FIT_LR_CODE = 0.05  # Adam's step on the code (the VAE's codes are about unit scale)
 FIT_LR_ROTATION = 0.005  # radians per step: at most ~6 degrees in FIT_STEPS
