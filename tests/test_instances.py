@@ -615,3 +615,21 @@ def test_unresized_crops_keep_the_frames_pixels_and_choose_them(root, records):
             np.testing.assert_array_equal(v + y1, uv[:, 1].astype(int))
             np.testing.assert_array_equal(u + x1, uv[:, 0].astype(int))
         assert pasted > 0 if S == 160 else pasted < len(ds)
+
+
+def test_colour_jitter_of_an_unresized_crop_leaves_its_padding_the_mean_colour(root, records):
+    S = 160
+    ds = InstanceDataset(
+        root, "train", cache="off", crop_size=S, n_points=100, resize=False, augment=True
+    )
+    checked = 0
+    for i in range(len(ds)):
+        item = ds[i]
+        y1, x1, y2, x2 = item["bbox"].numpy()
+        if max(y2 - y1, x2 - x1) > S or not ds.augment.color:
+            continue
+        rgb = item["rgb"].numpy()  # normalised: the mean colour is 0
+        np.testing.assert_allclose(rgb[:, y2 - y1 :], 0.0, atol=1e-5)
+        np.testing.assert_allclose(rgb[:, :, x2 - x1 :], 0.0, atol=1e-5)
+        checked += 1
+    assert checked > 0

@@ -275,12 +275,16 @@ def make_item(
     size = (int(image_box[2] - image_box[0]), int(image_box[3] - image_box[1]))
     border = border_proximity(fr - image_box[0], fc - image_box[1], size, tight)
 
+    jitter = aug is not None and aug.color
     if pasted:
         rgb = paste_crop(window.color, box - offset, S)
+        h, w = int(box[2] - box[0]), int(box[3] - box[1])
+        if jitter:  # the object's pixels only: the padding stays the mean colour
+            rgb[:h, :w] = jitter_color(rgb[:h, :w], aug, rng(_COLOR))
     else:
         rgb = crop_resize(window.color, box - offset, S).astype(np.float32) / np.float32(255.0)
-    if aug is not None and aug.color:
-        rgb = jitter_color(rgb, aug, rng(_COLOR))
+        if jitter:
+            rgb = jitter_color(rgb, aug, rng(_COLOR))
     model = resample_points(window.model_points, spec.n_model_points, rng(_MODEL))
 
     return {
