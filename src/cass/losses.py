@@ -11,10 +11,12 @@ squared distances of metric points lose millimetres in float16.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from cass.errors import InputError
+from cass.geometry.rotations import rotation_about_y
 
 __all__ = [
     "box_extent_loss",
@@ -248,17 +250,8 @@ def nocs_map_loss(pred: Tensor, target: Tensor, symmetric: Tensor, steps: int = 
         raise InputError(f"nocs_map_loss steps: expected >= 1, got {steps}")
     with _no_autocast(pred):
         pred, target = _full_precision(pred, target)
-        angles = torch.arange(steps, dtype=pred.dtype, device=pred.device) * (2 * torch.pi / steps)
-        c, s = torch.cos(angles), torch.sin(angles)
-        zero, one = torch.zeros_like(c), torch.ones_like(c)
-        Ry = torch.stack(
-            [
-                torch.stack([c, zero, s], -1),
-                torch.stack([zero, one, zero], -1),
-                torch.stack([-s, zero, c], -1),
-            ],
-            -2,
-        )  # (K, 3, 3)
+        turns = rotation_about_y(2 * np.pi * np.arange(steps) / steps)
+        Ry = torch.as_tensor(turns, dtype=pred.dtype, device=pred.device)  # (K, 3, 3)
         turned = torch.einsum("kij,bpj->bkpi", Ry, target)  # (B, K, P, 3)
         per = torch.nn.functional.smooth_l1_loss(
             pred.unsqueeze(1).expand_as(turned), turned, beta=0.1, reduction="none"
