@@ -15,6 +15,7 @@ import numpy as np
 from cass.categories import by_id
 from cass.datasets.crops import tight_box
 from cass.geometry.boxes import box_corners
+from cass.geometry.transforms import compose_srt
 
 __all__ = ["Detection", "ObjectEstimate", "mask_bbox"]
 
@@ -117,10 +118,7 @@ class ObjectEstimate:
     @property
     def pose(self) -> np.ndarray:
         """``(4, 4)`` ``[R | t]`` (metric extents, so no scale), as in NOCS result files."""
-        T = np.eye(4)
-        T[:3, :3] = self.R
-        T[:3, 3] = self.t
-        return T
+        return compose_srt(1.0, self.R, self.t)
 
     @property
     def corners(self) -> np.ndarray:

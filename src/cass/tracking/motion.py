@@ -14,14 +14,14 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from cass.geometry.transforms import compose_srt
+
 __all__ = ["pose", "blend", "own_motion", "apply_own"]
 
 
 def pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``(4, 4)`` ``[R | t]``."""
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    return T
+    """``(4, 4)`` ``[R | t]`` (:func:`cass.geometry.transforms.compose_srt` at scale 1)."""
+    return compose_srt(1.0, R, t)
 
 
 def blend(M_old: np.ndarray, M_new: np.ndarray, weight: float) -> np.ndarray:
