@@ -167,7 +167,6 @@ class _Track:
     born: int = 0
     lost: int = 0  # frames in a row without a good fit
     unmatched: int = 0  # detection rounds in a row without a matching detection
-    hits: int = 1
     status: str = "new"
     V: np.ndarray = field(default_factory=lambda: np.eye(4))  # own motion per frame
     fused: int = 1  # estimates averaged into the pose
@@ -244,7 +243,7 @@ class Tracker:
         self._lost_since = None  # frame at which some track was first lost
         self.motion = np.eye(4)  # the camera's motion per frame (previous -> current)
         self._previous = None  # the previous frame's scene points
-        self.stats = {"detections": 0, "estimates": 0}
+        self.stats = {"estimates": 0}
 
     # --- public ------------------------------------------------------------------------
 
@@ -314,7 +313,6 @@ class Tracker:
         return track
 
     def _segment(self, rgb, depth, K):
-        self.stats["detections"] += 1
         if getattr(self.segmenter, "takes_intrinsics", False):
             return self.segmenter(rgb, depth, K=K)
         return self.segmenter(rgb, depth)
@@ -437,7 +435,6 @@ class Tracker:
         for d, ti in pairs:
             track = self.tracks[ti]
             track.unmatched = 0
-            track.hits += 1
             if track.lost > 0 or cfg.refresh:
                 reestimate.append((d, track))
         for ti, track in enumerate(self.tracks):
