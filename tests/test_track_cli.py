@@ -45,10 +45,13 @@ def test_track_a_split_then_evaluate(video, tmp_path, capsys, init):
         "1",
         "--detect-every",
         "2",
+        "--votes",
+        "64",
         "--quiet",
     ]
     assert main(argv) == 0
     report = json.loads((out / "tracking.json").read_text())
+    assert report["settings"]["votes"] == 64 and report["settings"]["backend"] == "torch"
     m = report["metrics"]
     for key in ("5deg5cm", "iou25"):
         assert 0.0 <= m[key] <= 100.0, key

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from cass.commands._config_args import apply_threads
-from cass.commands._inference_args import add_model_arguments, end_network_choice
+from cass.commands._inference_args import add_model_arguments, load_estimator, onnx_dir
 
 DESCRIPTION = """\
 Track the objects of every sequence (scene) of a NOCS-format split, as `cass generate --video`
@@ -123,9 +123,13 @@ def run(args) -> int:
     if args.rgb is not None and (args.depth is None or args.intrinsics is None):
         raise InputError("--rgb needs --depth and --intrinsics")
     noise = _noise(args.init_noise)
+    if args.rgb is not None and (
+        args.init != "estimator" or args.segmenter.partition(":")[0] != "builtin"
+    ):
+        raise InputError("--rgb: only --init estimator with a builtin segmenter (no ground truth)")
     apply_threads(args.threads)
-    from cass.inference.estimator import Estimator
     from cass.inference.pipeline import Pipeline
+    from cass.inference.segmenters import make_segmenter
     from cass.tracking import TrackerConfig
     from cass.tracking.run import track_images, track_split
 
@@ -136,26 +140,19 @@ def run(args) -> int:
         refresh_shape=args.refresh_shape,
     )
     if args.rgb is not None:
-        if args.init != "estimator" or args.segmenter.partition(":")[0] != "builtin":
-            raise InputError(
-                "--rgb: only --init estimator with a builtin segmenter (no ground truth)"
-            )
         rgb, depth = sorted(glob.glob(args.rgb)), sorted(glob.glob(args.depth))
         if not rgb:
             raise InputError(f"--rgb {args.rgb!r}: no files match")
-        estimator = Estimator.from_checkpoint(
-            args.checkpoint, device=args.device, end_network=end_network_choice(args)
-        )
-        from cass.inference.segmenters import make_segmenter
-
-        segmenter = make_segmenter(args.segmenter, str(estimator.device)).segmenter
+    estimator = load_estimator(args)
+    segmenter = make_segmenter(args.segmenter, str(estimator.device), args.backend, onnx_dir(args))
+    if args.rgb is not None:
         pipeline = Pipeline.from_args(args)  # the Tracker resolves it
         summary = track_images(
             estimator,
             rgb,
             depth,
             args.intrinsics,
-            segmenter,
+            segmenter.segmenter,
             args.out,
             config=config,
             pipeline=pipeline,
@@ -168,12 +165,6 @@ def run(args) -> int:
             f"{summary['frames_per_second']} frames/s; wrote {args.out}/ (frames/, overlays/)"
         )
         return 0
-    estimator = Estimator.from_checkpoint(
-        args.checkpoint, device=args.device, end_network=end_network_choice(args)
-    )
-    from cass.inference.segmenters import make_segmenter
-
-    segmenter = make_segmenter(args.segmenter, str(estimator.device))
     report = track_split(
         estimator,
         args.data,

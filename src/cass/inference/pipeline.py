@@ -82,9 +82,7 @@ SHAPE_HELP = (
     "posed cloud passes through the object's depth points (cass.inference.shape_fit), for "
     "every object or, as 'fit:laptop', for those categories only; 'network': the RGB-D "
     "encoder's reconstruction as it is (faster by about 100 ms per camera or laptop); default "
-    "'auto': fit:"
-    + ",".join(SHAPE_FIT_CATEGORIES)
-    + " (those of them the model has), else network"
+    "'auto': fit:" + ",".join(SHAPE_FIT_CATEGORIES) + " (those of them the model has), else network"
 )
 
 SCORE_MODES = ("joint", "detection")

@@ -139,8 +139,22 @@ def load_cache(
             _write_part(ds, frames, paths[k], cfg, stride)
             bar.update(len(frames))
         bar.close()
-    parts = [_read_part(p) for p in paths]
-    return {k: np.concatenate([part[k] for part in parts]) for k in _ARRAYS}
+    return _read_parts(paths, len(ds))
+
+
+def _read_parts(paths: list[Path], n: int) -> dict[str, np.ndarray]:
+    """The parts' arrays joined, filled part by part into arrays of ``n`` frames (so the
+    peak memory is the cache plus one part, not twice the cache)."""
+    out, start = {}, 0
+    for path in paths:
+        part = _read_part(path)
+        if not out:
+            out = {k: np.empty((n, *part[k].shape[1:]), part[k].dtype) for k in _ARRAYS}
+        stop = start + len(part["rgb"])
+        for k in _ARRAYS:
+            out[k][start:stop] = part[k]
+        start = stop
+    return out
 
 
 def _part_range(k: int, per: int, n: int) -> range:

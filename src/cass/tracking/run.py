@@ -206,6 +206,8 @@ def track_split(
         "init": init,
         "noise": list(noise) if init == "gt-noise" else None,
         "checkpoint": estimator.source,
+        "votes": estimator.votes,
+        "backend": estimator.backend,
         "tracker": {k: getattr(config, k) for k in config.__dataclass_fields__},
         **pipeline.settings(),
         "sequences": len(seqs),
