@@ -48,6 +48,9 @@ def test_loss_is_zero_at_the_target_and_symmetric_rows_forgive_turns_about_y():
     turned = target @ Ry.T
     loss = nocs_map_loss(turned, target, sym)
     assert loss[0] < 1e-12 and loss[1] > 1e-3
+    pred = (turned + 0.01).requires_grad_()
+    nocs_map_loss(pred, target, sym).sum().backward()
+    assert (pred.grad.abs().sum(dim=(1, 2)) > 0).all()  # both rows get a gradient
     with pytest.raises(InputError, match="steps"):
         nocs_map_loss(target, target, sym, steps=0)
 

@@ -248,16 +248,21 @@ def nocs_map_loss(pred: Tensor, target: Tensor, symmetric: Tensor, steps: int = 
         )
     if steps < 1:
         raise InputError(f"nocs_map_loss steps: expected >= 1, got {steps}")
+    sym = symmetric.to(torch.bool)
     with _no_autocast(pred):
         pred, target = _full_precision(pred, target)
-        turns = rotation_about_y(2 * np.pi * np.arange(steps) / steps)
-        Ry = torch.as_tensor(turns, dtype=pred.dtype, device=pred.device)  # (K, 3, 3)
-        turned = torch.einsum("kij,bpj->bkpi", Ry, target)  # (B, K, P, 3)
-        per = torch.nn.functional.smooth_l1_loss(
-            pred.unsqueeze(1).expand_as(turned), turned, beta=0.1, reduction="none"
-        ).mean(dim=(2, 3))  # (B, K)
-    sym = symmetric.to(torch.bool)
-    return torch.where(sym, per.min(dim=1).values, per[:, 0])
+        loss = torch.nn.functional.smooth_l1_loss(pred, target, beta=0.1, reduction="none")
+        loss = loss.mean(dim=(1, 2))  # (B,)
+        if steps > 1 and bool(sym.any()):  # only symmetric rows are turned
+            turns = rotation_about_y(2 * np.pi * np.arange(steps) / steps)
+            Ry = torch.as_tensor(turns, dtype=pred.dtype, device=pred.device)  # (K, 3, 3)
+            turned = torch.einsum("kij,bpj->bkpi", Ry, target[sym])  # (S, K, P, 3)
+            per = torch.nn.functional.smooth_l1_loss(
+                pred[sym].unsqueeze(1).expand_as(turned), turned, beta=0.1, reduction="none"
+            ).mean(dim=(2, 3))  # (S, K); turn 0 is the identity
+            loss = loss.clone()
+            loss[sym] = per.min(dim=1).values
+    return loss
 
 
 def rotation_loss(R_pred: Tensor, R_gt: Tensor, symmetric: Tensor) -> Tensor:

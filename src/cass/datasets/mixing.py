@@ -198,16 +198,13 @@ class MixedBatchSampler:
     def batch(self, iteration: int) -> list[tuple[str, int, int]]:
         """The keys of batch ``iteration`` (instances first)."""
         i0, bi = self.rgbd_start(iteration), self.rgbd_count(iteration)
-        s0, bs = iteration * self.batch_size - i0, self.batch_size - bi
-        if self.mixing == "fixed":
-            s0, bs = iteration * self.shapes_per_batch, self.shapes_per_batch
-        return self.rgbd.keys(i0, bi) + self.shape.keys(s0, bs)
+        s0 = iteration * self.batch_size - i0  # every place not an instance is a shape
+        return self.rgbd.keys(i0, bi) + self.shape.keys(s0, self.batch_size - bi)
 
     def positions(self, iteration: int) -> dict[str, int]:
         """Epoch and offset of each stream at the start of batch ``iteration``."""
         i0 = self.rgbd_start(iteration)
-        s0 = iteration * (self.batch_size if self.mixing == "random" else self.shapes_per_batch)
-        s0 -= i0 if self.mixing == "random" else 0
+        s0 = iteration * self.batch_size - i0
         out = {}
         for name, stream, g in (("instance", self.rgbd, i0), ("shape", self.shape, s0)):
             e, p = stream.position(g) if stream.per_rank else (0, 0)

@@ -55,7 +55,7 @@ class StageLoaders:
 
         key, n_rgbd, n_shapes, mixing = self.plan(stage)
         if key not in self._loaders:
-            offset = {"mixed": 0, "instances": 0, "pose2": 1000, "pose3": 2000}[key]
+            offset = 1000 * (stage - 1) if key == f"pose{stage}" else 0  # shared: stage 1's
             self._loaders[key] = MixedBatchLoader(
                 self.instances,
                 self.shapes() if n_shapes else None,
