@@ -10,6 +10,7 @@ from cass.errors import InputError
 from cass.geometry.alignment import umeyama
 from cass.geometry.rotations import axis_angle_to_matrix, rotation_angle
 from cass.inference.icp import (
+    IcpModel,
     IcpResult,
     _smallest_eigenvector,
     estimate_normals,
@@ -305,3 +306,19 @@ def test_lock_weak_changes_nothing_where_every_direction_is_constrained():
     locked = refine_pose(recon, R0, t0, obs, lock_weak=0.05)
     np.testing.assert_allclose(locked.R, free.R, atol=1e-12)
     np.testing.assert_allclose(locked.t, free.t, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["plane", "point"])
+def test_a_model_built_once_gives_the_same_alignments(method):
+    recon, _, _, obs, R0, t0 = scene(11)
+    model = IcpModel(recon, method)
+    for shift in (0.0, 0.01):  # two alignments on one model
+        a = refine_pose(recon, R0, t0 + shift, obs, method=method)
+        b = refine_pose(recon, R0, t0 + shift, obs, method=method, model=model)
+        np.testing.assert_array_equal(a.R, b.R)
+        np.testing.assert_array_equal(a.t, b.t)
+    with pytest.raises(InputError, match="model"):
+        refine_pose(recon[:-1], R0, t0, obs, method=method, model=model)
+    other = "point" if method == "plane" else "plane"
+    with pytest.raises(InputError, match="model"):
+        refine_pose(recon, R0, t0, obs, method=other, model=model)

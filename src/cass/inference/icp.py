@@ -36,7 +36,14 @@ from scipy.spatial import cKDTree
 
 from cass.errors import InputError
 
-__all__ = ["IcpResult", "refine_pose", "weighted_umeyama", "estimate_normals", "METHODS"]
+__all__ = [
+    "IcpResult",
+    "IcpModel",
+    "refine_pose",
+    "weighted_umeyama",
+    "estimate_normals",
+    "METHODS",
+]
 
 METHODS = ("plane", "point")
 
@@ -281,6 +288,7 @@ def refine_pose(
     min_inlier_fraction: float = 0.3,
     tolerance: float = 3e-4,
     lock_weak: float = 0.0,
+    model: IcpModel | None = None,
 ) -> IcpResult:
     """Align a posed reconstruction to observed depth points with robust ICP.
 
@@ -309,6 +317,8 @@ def refine_pose(
             best-constrained one (eigenvalues of the weighted sum of ``n n^T`` over the
             matched normals, each iteration): a laptop's two planes say next to nothing
             about a slide along its hinge, and ICP drifts there. 0 (default) locks nothing.
+        model: ``IcpModel(recon, method)``, built once for many alignments of the same
+            reconstruction (its k-d tree and normals are most of a short ICP's time).
 
     Returns:
         The :class:`IcpResult`.
@@ -339,7 +349,13 @@ def refine_pose(
     if len(observed) < max(min_points, 3):
         return IcpResult(R0.copy(), t0.copy(), 1.0, False, 0, np.nan, np.nan, 0.0)
 
-    model = _Model(recon, method)
+    if model is None:
+        model = IcpModel(recon, method)
+    elif model.method != method or model.recon.shape != recon.shape:
+        raise InputError(
+            f"refine_pose: model: built for {len(model.recon)} points and method "
+            f"{model.method!r}, not for this recon ({len(recon)} points, {method!r})"
+        )
     corners = np.stack(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij"), -1).reshape(8, 3)
     c_floor = max(1e-3 * diag, model.spacing)
     pose = previous = (1.0, R0, t0)
@@ -366,10 +382,18 @@ def refine_pose(
     return _verdict(pose, (R0, t0), d0, d, c, c_floor, done, min_points, min_inlier_fraction)
 
 
-class _Model:
-    """The reconstruction as ICP sees it: a k-d tree, and for ``"plane"`` its normals."""
+class IcpModel:
+    """The reconstruction as ICP sees it: a k-d tree, and for ``"plane"`` its normals.
 
-    def __init__(self, recon: np.ndarray, method: str):
+    Args:
+        recon: ``(M, 3)`` the reconstruction in the object frame, metres.
+        method: ``"plane"`` or ``"point"``, as for :func:`refine_pose`.
+    """
+
+    def __init__(self, recon: np.ndarray, method: str = "plane"):
+        recon = _as_array("recon", recon, (None, 3))
+        if method not in METHODS:
+            raise InputError(f"IcpModel: method: expected one of {METHODS}, got {method!r}")
         self.recon, self.method = recon, method
         self.tree = cKDTree(recon)
         self.diag = float(np.linalg.norm(recon.max(0) - recon.min(0)))

@@ -82,6 +82,7 @@ def observe(
     margin: int = 8,
     n: int = 300,
     seed: int = 0,
+    distances=None,
 ) -> Observation:
     """The depth points near a posed reconstruction.
 
@@ -93,6 +94,9 @@ def observe(
         margin: pixels the silhouette is widened by.
         n: at most this many points (a deterministic subsample).
         seed: the subsample's seed.
+        distances: ``distances(points (P, 3), bound) -> (P,)`` each point's distance to
+            ``cloud`` (inf beyond ``bound``), when the caller has a k-d tree of it already;
+            by default one is built.
     """
     H, W = depth.shape
     centre = cloud.mean(0)
@@ -111,7 +115,10 @@ def observe(
     if len(points) > 4 * n:  # a subsample before the gate: the gate keeps most of them
         keep = np.sort(rng.choice(len(points), 4 * n, replace=False))
         points, pixels = points[keep], pixels[keep]
-    near = cKDTree(cloud).query(points, distance_upper_bound=gate)[0] <= gate
+    if distances is None:
+        near = cKDTree(cloud).query(points, distance_upper_bound=gate)[0] <= gate
+    else:
+        near = distances(points, gate) <= gate
     points, pixels = points[near], pixels[near]
     if len(points) > n:
         keep = np.sort(rng.choice(len(points), n, replace=False))

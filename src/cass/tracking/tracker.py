@@ -34,11 +34,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cass.categories import by_name, is_symmetric
 from cass.geometry.rotations import rotation_about_y, rotation_angle
-from cass.inference.icp import refine_pose
+from cass.inference.icp import IcpModel, refine_pose
 from cass.inference.inputs import check_frame, resolve_intrinsics
 from cass.inference.pipeline import Pipeline
 from cass.inference.records import Detection, ObjectEstimate
@@ -173,10 +172,32 @@ class _Track:
     disagree: int = 0  # refreshed estimates in a row that disagreed with the track
     in_view: bool = True
     mask: np.ndarray | None = None
+    _model: tuple | None = None  # (the recon it was built of, its IcpModel)
 
     def cloud(self, T: np.ndarray | None = None) -> np.ndarray:
         T = self.T if T is None else T
         return self.estimate.recon.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+
+    def model(self) -> IcpModel:
+        """The reconstruction's :class:`~cass.inference.icp.IcpModel`, built once per
+        reconstruction (a refresh that replaces it builds a new one)."""
+        recon = self.estimate.recon
+        if self._model is None or self._model[0] is not recon:
+            self._model = (recon, IcpModel(recon))
+        return self._model[1]
+
+    def distances(self, T: np.ndarray, points: np.ndarray, bound: float) -> np.ndarray:
+        """``(P,)`` distances of camera-frame ``points (P, 3)`` to the reconstruction posed
+        at ``T`` (inf beyond ``bound``), taken in the object frame on the model's tree."""
+        local = (points - T[:3, 3]) @ T[:3, :3]
+        return self.model().tree.query(local, distance_upper_bound=bound)[0]
+
+    def inliers(self, T: np.ndarray, points: np.ndarray, near: float) -> float:
+        """Share of ``points (P, 3)`` within ``near`` of the reconstruction posed at ``T``
+        (0 for no points)."""
+        if len(points) == 0:
+            return 0.0
+        return float(np.mean(self.distances(T, points, near) <= near))
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
@@ -189,14 +210,6 @@ def _spin(R_ref: np.ndarray, R: np.ndarray) -> float:
     ``R_ref`` (least squares over the x and z axes)."""
     M = R.T @ R_ref  # rot_y(a) ~ M
     return float(np.arctan2(M[0, 2] - M[2, 0], M[0, 0] + M[2, 2]))
-
-
-def _inliers(cloud: np.ndarray, points: np.ndarray, near: float) -> float:
-    """Share of ``points (P, 3)`` within ``near`` of ``cloud (M, 3)`` (0 for no points)."""
-    if len(points) == 0:
-        return 0.0
-    d = cKDTree(cloud).query(points, distance_upper_bound=near)[0]
-    return float(np.mean(d <= near))
 
 
 def _box(t: _Track):
@@ -341,10 +354,11 @@ class Tracker:
                 margin=cfg.margin,
                 n=cfg.points,
                 seed=self.frame * 1000 + t.id,
+                distances=lambda p, bound, t=t, T=T_moved: t.distances(T, p, bound),
             )
             t.in_view = o.in_view
             enough = len(o.points) >= cfg.min_points
-            if enough and _inliers(t.cloud(T_moved), o.points, cfg.near) >= cfg.fit_inliers:
+            if enough and t.inliers(T_moved, o.points, cfg.near) >= cfg.fit_inliers:
                 # at rest: the camera moved it; ICP corrects what the camera's measured motion
                 # got wrong in its position, and its turn is kept (a partial view pins the
                 # centre down better than the orientation)
@@ -385,6 +399,7 @@ class Tracker:
             max_distance=self.config.gate,
             min_points=self.config.min_points,
             lock_weak=_ICP_LOCK_WEAK,
+            model=track.model(),
         )
         return pose(T[:3, :3], res.t) if res.changed else T
 
@@ -401,12 +416,13 @@ class Tracker:
                 max_distance=cfg.gate,
                 min_points=cfg.min_points,
                 lock_weak=_ICP_LOCK_WEAK if track.estimate.class_id == _LAPTOP else 0.0,
+                model=track.model(),
             )
             R = res.R if cfg.turn else T_pred[:3, :3]
             if is_symmetric(track.estimate.class_id):  # the spin is unobserved: keep it
                 R = R @ rotation_about_y(_spin(T_pred[:3, :3], R))
             T_new = pose(R, res.t)
-            ok = _inliers(track.cloud(T_new), points, cfg.near) >= cfg.min_inliers
+            ok = track.inliers(T_new, points, cfg.near) >= cfg.min_inliers
         if ok:
             own = own_motion(T_new, T_pred)  # what the prediction missed
             track.V = blend(track.V, apply_own(own, track.V), cfg.velocity_weight)
