@@ -26,6 +26,7 @@ from cass.tracking.tracker import Tracker, TrackerConfig
 __all__ = ["track_split", "track_images", "gt_noise_estimates", "write_reports", "INITS"]
 
 INITS = ("estimator", "gt-noise")
+GIF_WIDTH = 320  # pixels: the width of overlays.gif
 
 
 def gt_noise_estimates(estimator, record, rng: np.random.Generator, noise=(5.0, 0.02)):
@@ -279,8 +280,8 @@ def track_images(
         image = outputs.draw_overlay(rgb, intr.K, objects)
         _label_tracks(image, intr.K, objects)
         write_rgb_png(out / "overlays" / f"{i:05d}.png", image)
-        if gif:
-            pictures.append(image)
+        if gif:  # kept small: a long sequence's full-size frames would fill the memory
+            pictures.append(gif_frame(image))
     if gif:
         write_gif(out / "overlays.gif", pictures, fps)
     n = len(rgb_paths)
@@ -313,19 +314,21 @@ def _label_tracks(image: np.ndarray, K: np.ndarray, objects) -> None:
         )
 
 
-def write_gif(path: Path, images: list[np.ndarray], fps: float, width: int = 320) -> Path:
-    """An animated GIF of ``(H, W, 3)`` uint8 RGB images (Pillow), scaled to ``width``,
-    written atomically."""
+def gif_frame(image: np.ndarray, width: int = GIF_WIDTH):
+    """One ``(H, W, 3)`` uint8 RGB image as a GIF frame: a Pillow palette image scaled to
+    ``width``."""
     from PIL import Image
 
-    from cass.atomic import atomic_write_bytes
+    pil = Image.fromarray(image)
+    pil = pil.resize((width, max(1, round(image.shape[0] * width / image.shape[1]))))
+    return pil.convert("P", palette=Image.ADAPTIVE)
 
-    frames = []
-    for im in images:
-        pil = Image.fromarray(im)
-        pil = pil.resize((width, max(1, round(im.shape[0] * width / im.shape[1]))))
-        frames.append(pil.convert("P", palette=Image.ADAPTIVE))
+
+def write_gif(path: Path, frames: list, fps: float) -> Path:
+    """An animated GIF of :func:`gif_frame` frames at ``fps``, written atomically."""
     import io
+
+    from cass.atomic import atomic_write_bytes
 
     buf = io.BytesIO()
     frames[0].save(
