@@ -1,6 +1,8 @@
-# The built-in instance segmenter (cass train-segmenter). About 0.44 s per iteration on one
-# CPU thread (batch 8, 320x240 input, another job on the second core): the shipped model
-# ran 3800 iterations in 28 minutes (--iterations 3800).
+# The built-in instance segmenter (cass train-segmenter), trained on the 20,000 train frames
+# of data/cass20k (docs/training.md). On one CPU thread with another run on the second core:
+# the cache of the split about 7 minutes, the 2D network's 6,000 iterations 60 minutes (about
+# 0.55 s each, batch 8, 320x240 input), the category network's samples (the 2D network's
+# detections on every train frame) 22 minutes and its 5,000 iterations 6 minutes.
 seed: 0
 score_threshold: 0.3
 model:
@@ -28,10 +30,10 @@ optim:
   batch_size: 8
   warmup: 100
 schedule:
-  iterations: 4000
+  iterations: 6000
   log_every: 25
   checkpoint_every: 200
-  eval_every: 1000
+  eval_every: 2000
 data:
   train_split: train
   eval_split: test
@@ -42,9 +44,9 @@ category:
   width: 64
   points: 256
   sample_points: 512
-  iterations: 2000
+  iterations: 5000
   batch_size: 64
   lr: 1.0e-3
-  decay_at: 1400
+  decay_at: 3500
   prob_weight: 0.5
   peak_weight: 0.0
