@@ -16,6 +16,7 @@ from cass.geometry.projection import Intrinsics
 from cass.inference.records import Detection
 from cass.segmentation import BuiltinSegmenter, evaluate_segmenter
 from cass.segmentation.cache import cache_folder, load_cache
+from cass.segmentation.category_samples import CategorySamples
 from cass.segmentation.config import load_segmenter_config
 from cass.segmentation.train import train_segmenter
 
@@ -106,6 +107,49 @@ def test_resume_continues_exactly(data, tiny_yaml, tmp_path):
     other = tiny(data, tiny_yaml, "model.head=4")
     with pytest.raises(InputError, match="model settings"):
         train_segmenter(other, tmp_path / "b", resume=True, progress=False)
+
+
+def test_a_new_category_stage_reuses_the_finished_2d_network(data, tiny_yaml, tmp_path, monkeypatch):
+    import cass.segmentation.train as train_module
+
+    cfg = tiny(data, tiny_yaml)
+    train_segmenter(cfg, tmp_path / "a", progress=False)
+    two_d = torch.load(tmp_path / "a" / "segmenter.pt", weights_only=False)["model"]
+
+    def no_cache(*args, **kwargs):
+        raise AssertionError("the finished 2D stage's training cache was loaded")
+
+    def samples(segmenter, root, split, n_points, *args, **kwargs):  # the tiny 2D network
+        rng = np.random.default_rng(0)  # finds nothing: detections of random points
+        return CategorySamples(
+            points=rng.normal(0, 0.05, (8, n_points, 3)).astype(np.float32),
+            colors=rng.integers(0, 256, (8, n_points, 3), dtype=np.uint8),
+            label=np.arange(8) % 7,
+            class_probs=np.full((8, 6), 1 / 6, np.float32),
+            peak=np.ones(8, np.float32),
+            frame=np.arange(8),
+        )
+
+    monkeypatch.setattr(train_module, "load_cache", no_cache)
+    monkeypatch.setattr(train_module, "load_category_samples", samples)
+    with_category = tiny(
+        data,
+        tiny_yaml,
+        "category.enabled=true",
+        "category.iterations=3",
+        "category.batch_size=2",
+        "category.sample_points=64",
+        "category.points=32",
+    )
+    train_segmenter(with_category, tmp_path / "a", resume=True, progress=False)
+    exported = torch.load(tmp_path / "a" / "segmenter.pt", weights_only=False)
+    for k, v in two_d.items():
+        assert torch.equal(v, exported["model"][k]), k
+    assert exported["category"]["net"]["points"] == 32
+    seg = BuiltinSegmenter.from_checkpoint(tmp_path / "a" / "segmenter.pt")
+    rec = NocsDataset(data, "val")[0]
+    dets = seg(rec.color, rec.depth, K=rec.intrinsics.K, score_threshold=0.0)
+    assert all(1 <= d.class_id <= 6 for d in dets)
 
 
 def test_cli_end_to_end_and_inference(data, tiny_yaml, tmp_path):

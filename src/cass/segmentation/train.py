@@ -107,8 +107,6 @@ def train_segmenter(
     Returns:
         ``{"iterations", "last" (mean losses of the last log interval), "sec_per_it"}``.
     """
-    from tqdm import tqdm
-
     out = Path(out_dir)
     latest = out / "checkpoint.pt"
     if not cfg.data.root:
@@ -128,6 +126,50 @@ def train_segmenter(
     random.seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)
+    ckpt = None
+    if resume:
+        ckpt = load_checkpoint(latest, map_location=device)
+        _check_resume(ckpt, cfg, latest)
+    exported = out / "segmenter.pt"
+    log = ScalarLog(out / "scalars.csv")
+    atomic_write_text(
+        out / "config.yaml", yaml.safe_dump(segmenter_config_to_dict(cfg), sort_keys=False)
+    )
+    last: dict[str, float] = {}
+    t_all, n_all = time.perf_counter(), 0
+    if ckpt is not None and int(ckpt["iteration"]) >= total:
+        # the 2D stage is done: only the category stage may be left, which needs neither
+        # the 2D network's training cache nor its optimiser
+        net = SegNet(cfg.model)
+        net.load_state_dict(ckpt["model"])
+        trained = False
+    else:
+        net, last, n_all = _train_2d(cfg, out, ckpt, device, log, progress, step_hook)
+        trained = True
+    payload = {"model": net.state_dict(), **_export_info(cfg, total)}
+    if trained or not exported.is_file():
+        export_segmenter(exported, payload)
+    if cfg.category.enabled:
+        category = _category_stage(cfg, out, exported, device, resume, log, progress)
+        export_segmenter(exported, {**payload, "category": category.to_dict()})
+    log.flush()
+    log.plot_stage(1, out / "loss.png")
+    return {
+        "iterations": total,
+        "last": last,
+        "sec_per_it": (time.perf_counter() - t_all) / max(n_all, 1),
+    }
+
+
+def _train_2d(
+    cfg: SegmenterConfig, out: Path, ckpt: dict | None, device, log, progress: bool, step_hook
+) -> tuple[SegNet, dict[str, float], int]:
+    """The 2D network's stage, from scratch or from ``ckpt``: the trained network, the mean
+    losses of the last log interval and the iterations run now."""
+    from tqdm import tqdm
+
+    latest = out / "checkpoint.pt"
+    total = cfg.schedule.iterations
     cache = load_cache(
         cfg.data.root,
         cfg.data.train_split,
@@ -148,17 +190,10 @@ def train_segmenter(
     net = SegNet(cfg.model).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda it: lr_factor(it, cfg))
-    log = ScalarLog(out / "scalars.csv")
     start = 0
-    if resume:
-        ckpt = load_checkpoint(latest, map_location=device)
-        _check_resume(ckpt, cfg, latest)
+    if ckpt is not None:
         start = restore_run_state(ckpt, net, opt, sched, batches)
-        if start < total:  # else the category stage truncates its own rows
-            log.truncate(start)
-    atomic_write_text(
-        out / "config.yaml", yaml.safe_dump(segmenter_config_to_dict(cfg), sort_keys=False)
-    )
+        log.truncate(start)
 
     def save(done: int) -> None:
         save_checkpoint(
@@ -184,7 +219,7 @@ def train_segmenter(
     )
     sums: dict[str, float] = {}
     last: dict[str, float] = {}
-    count, t0, t_all, n_all = 0, time.perf_counter(), time.perf_counter(), 0
+    count, t0, n_all = 0, time.perf_counter(), 0
     for it in range(start, total):
         batch = {k: v.to(device) for k, v in next(batches).items()}
         losses = segmentation_losses(net(batch["input"]), batch, cfg.loss)
@@ -222,20 +257,7 @@ def train_segmenter(
         if step_hook is not None:
             step_hook(done, {k: float(v.detach()) for k, v in losses.items()})
     bar.close()
-    exported = out / "segmenter.pt"
-    payload = {"model": net.state_dict(), **_export_info(cfg, total)}
-    if start < total or not exported.is_file():
-        export_segmenter(exported, payload)
-    if cfg.category.enabled:
-        category = _category_stage(cfg, out, exported, device, resume, log, progress)
-        export_segmenter(exported, {**payload, "category": category.to_dict()})
-    log.flush()
-    log.plot_stage(1, out / "loss.png")
-    return {
-        "iterations": total,
-        "last": last,
-        "sec_per_it": (time.perf_counter() - t_all) / max(n_all, 1),
-    }
+    return net, last, n_all
 
 
 def _category_stage(
