@@ -109,7 +109,9 @@ def test_resume_continues_exactly(data, tiny_yaml, tmp_path):
         train_segmenter(other, tmp_path / "b", resume=True, progress=False)
 
 
-def test_a_new_category_stage_reuses_the_finished_2d_network(data, tiny_yaml, tmp_path, monkeypatch):
+def test_a_new_category_stage_reuses_the_finished_2d_network(
+    data, tiny_yaml, tmp_path, monkeypatch
+):
     import cass.segmentation.train as train_module
 
     cfg = tiny(data, tiny_yaml)

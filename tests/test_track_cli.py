@@ -69,24 +69,29 @@ def test_track_a_split_then_evaluate(video, tmp_path, capsys, init):
     again = json.loads((tmp_path / "s" / "tracking.json").read_text())["metrics"]
     assert again["5deg5cm"] == m["5deg5cm"] and again["id_switches"] == m["id_switches"]
 
+    # a finished sequence is read back, not tracked again; other settings are refused
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "results").glob("*.pkl")}
+    assert main(argv) == 0
+    assert {p: p.stat().st_mtime_ns for p in (out / "results").glob("*.pkl")} == stamps
+    assert json.loads((out / "tracking.json").read_text())["metrics"] == m
+    capsys.readouterr()
+    other = [a if a != "2" else "3" for a in argv]  # --detect-every 3
+    assert main(other) == 2
+    err = capsys.readouterr().err.strip()
+    assert "holds 4 results" in err and "tracker" in err and len(err.splitlines()) == 1
+
+
+def _own_frames(scene, depth: str, out) -> list[str]:
+    """``cass track`` on a scene's colour frames, its depth frames ``depth`` (a glob)."""
+    rgb = str(scene / "*_color.png")
+    intrinsics = "288.75,288.75,159.5,119.5"
+    return ["track", "--rgb", rgb, "--depth", str(scene / depth), "--intrinsics", intrinsics,
+            "--out", str(out), "--quiet"]  # fmt: skip
+
 
 def test_track_own_frames_writes_json_overlays_and_a_gif(video, tmp_path, capsys):
     out = tmp_path / "own"
-    scene = video / "test" / "00000"
-    argv = [
-        "track",
-        "--rgb",
-        str(scene / "*_color.png"),
-        "--depth",
-        str(scene / "*_depth.png"),
-        "--intrinsics",
-        "288.75,288.75,159.5,119.5",
-        "--out",
-        str(out),
-        "--gif",
-        "--quiet",
-    ]
-    assert main(argv) == 0
+    assert main([*_own_frames(video / "test" / "00000", "*_depth.png", out), "--gif"]) == 0
     frames = sorted((out / "frames").glob("*.json"))
     assert len(frames) == 4
     first = json.loads(frames[0].read_text())
@@ -114,18 +119,5 @@ def test_bad_arguments_give_one_clear_line(tmp_path, capsys, argv, message):
 
 
 def test_mismatched_frame_lists(video, tmp_path, capsys):
-    scene = video / "test" / "00000"
-    argv = [
-        "track",
-        "--rgb",
-        str(scene / "*_color.png"),
-        "--depth",
-        str(scene / "0000_depth.png"),
-        "--intrinsics",
-        "288.75,288.75,159.5,119.5",
-        "--out",
-        str(tmp_path / "o"),
-        "--quiet",
-    ]
-    assert main(argv) == 2
+    assert main(_own_frames(video / "test" / "00000", "0000_depth.png", tmp_path / "o")) == 2
     assert "one depth image per colour image" in capsys.readouterr().err

@@ -7,6 +7,7 @@ import pytest
 
 from cass.errors import InputError
 from cass.geometry.rotations import axis_angle_to_matrix
+from cass.inference.icp import IcpModel
 from cass.inference.records import Detection, ObjectEstimate
 from cass.segmentation.metrics import mask_ious
 from cass.tracking import TrackedObject, Tracker, TrackerConfig
@@ -198,6 +199,12 @@ def test_model_mask_and_association():
     mm = model_mask(cloud, depth, K)
     iou = mask_ious(mask[None], mm[None])[0, 0]
     assert iou > 0.7
+    model = IcpModel(RECON)  # the track's tree, in the object frame, gives the same mask
+
+    def distances(points, bound):
+        return model.tree.query((points - T[:3, 3]) @ T[:3, :3], distance_upper_bound=bound)[0]
+
+    np.testing.assert_array_equal(model_mask(cloud, depth, K, distances=distances), mm)
     empty = np.zeros_like(mask)
     np.testing.assert_allclose(mask_ious(np.array([mask, empty]), mm[None])[:, 0], [iou, 0.0])
     assert assign(np.array([[0.9, 0.2], [0.8, 0.1]]), 0.3) == [(0, 0)]

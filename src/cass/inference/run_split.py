@@ -10,7 +10,6 @@ checkpoint; results made otherwise are refused, never mixed in.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 import warnings
@@ -25,25 +24,22 @@ from cass.errors import InputError
 from cass.inference.estimator import UntrainedCategoryWarning
 from cass.inference.pipeline import PIPELINE_REVISION, Pipeline, ProtocolWarning
 
-__all__ = ["infer_split", "result_name"]
+__all__ = ["infer_split", "result_name", "check_settings", "checkpoint_sha256", "frame_result"]
 
 
 SETTINGS = "settings.json"  # what the results in a folder were made with
 
 
-def _sha256(path: str) -> str | None:
-    p = Path(path)
-    if not p.is_file():
-        return None  # an in-memory estimator
-    h = hashlib.sha256()
-    with p.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+def checkpoint_sha256(path: str) -> str | None:
+    """The SHA-256 of a checkpoint file, or None for none (an in-memory estimator)."""
+    from cass.onnx.export import file_sha256
+
+    return file_sha256(path) if Path(path).is_file() else None
 
 
-def _check_settings(out: Path, settings: dict, restart: bool) -> None:
-    """Refuse (or, with ``restart``, clear) results in ``out`` made with other settings."""
+def check_settings(out: Path, settings: dict, restart: bool) -> None:
+    """Refuse (or, with ``restart``, clear) results in ``out`` made with other settings
+    (``out/settings.json`` against ``settings``)."""
     done = list((out / "results").glob("results_*.pkl"))
     if not done:
         return
@@ -75,12 +71,20 @@ def result_name(frame_name: str) -> str:
     return f"results_{split}_{scene}_{frame}.pkl"
 
 
-def _gt_clouds(models: ModelPointSource, record) -> list | None:
+def frame_result(objects, name: str, record, models: ModelPointSource) -> dict:
+    """The NOCS result dict of a frame's estimates beside its ground truth, with the
+    ground-truth clouds when the split's models have them (else a warning: CD is not
+    scored)."""
+    from cass.inference.outputs import nocs_result
+
+    result = nocs_result(objects, name, gt=record.gt_dict())
     try:
-        return [models.metric_points(record, i) for i in range(len(record.class_ids))]
+        result["gt_clouds"] = [
+            models.metric_points(record, i) for i in range(len(record.class_ids))
+        ]
     except InputError as exc:
         warnings.warn(f"{record.name}: no ground-truth clouds, CD not scored ({exc})", stacklevel=3)
-        return None
+    return result
 
 
 def infer_split(
@@ -124,7 +128,7 @@ def infer_split(
     from tqdm import tqdm
 
     from cass.evaluation.io import save_result
-    from cass.inference.outputs import draw_overlay, nocs_result
+    from cass.inference.outputs import draw_overlay
     from cass.viz import write_rgb_png
 
     seg_name = getattr(segmenter, "name", type(segmenter).__name__)
@@ -151,14 +155,14 @@ def infer_split(
         **pipeline.settings(),
         "pipeline": PIPELINE_REVISION,
         "checkpoint": estimator.source,
-        "checkpoint_sha256": _sha256(estimator.source),
+        "checkpoint_sha256": checkpoint_sha256(estimator.source),
         "votes": estimator.votes,
         "backend": estimator.backend,
     }
     if pipeline.ends == "network":
         settings["end_network"] = estimator.end_network.source
-        settings["end_network_sha256"] = _sha256(estimator.end_network.source)
-    _check_settings(out, settings, restart)
+        settings["end_network_sha256"] = checkpoint_sha256(estimator.end_network.source)
+    check_settings(out, settings, restart)
     results.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / SETTINGS, json.dumps(settings, indent=2) + "\n")
     models = ModelPointSource(root, split, dataset.kind)
@@ -191,11 +195,7 @@ def infer_split(
         seg_ms.append((t1 - t0) * 1e3)
         est_ms.append((t2 - t1) * 1e3)
         objects_total += len(objects)
-        result = nocs_result(objects, name, gt=record.gt_dict())
-        clouds = _gt_clouds(models, record)
-        if clouds is not None:
-            result["gt_clouds"] = clouds
-        save_result(path, result)
+        save_result(path, frame_result(objects, name, record, models))
         if index < overlays:
             image = draw_overlay(record.color, record.intrinsics.K, objects)
             overlay.parent.mkdir(exist_ok=True)

@@ -133,11 +133,12 @@ def model_mask(
     *,
     near: float = 0.015,
     confirm: bool = True,
+    distances=None,
 ) -> np.ndarray:
     """``(H, W)`` bool: the silhouette pixels of the posed ``cloud (M, 3)`` whose depth point
     lies within ``near`` metres of it (pixels without depth inside the silhouette count in,
     pixels of something in front of it do not); with ``confirm=False`` the whole
-    silhouette."""
+    silhouette. ``distances`` is as :func:`observe` takes it."""
     H, W = depth.shape
     mask = np.zeros((H, W), bool)
     sil = _silhouette(cloud, K, (H, W), 0)
@@ -152,7 +153,10 @@ def model_mask(
     missing = crop & ~(np.isfinite(z) & (z > 0))
     points, pixels, _ = _backproject_crop(depth, K, crop, (y1, x1))
     if len(points):
-        close = cKDTree(cloud).query(points, distance_upper_bound=near)[0] <= near
+        if distances is None:
+            close = cKDTree(cloud).query(points, distance_upper_bound=near)[0] <= near
+        else:
+            close = distances(points, near) <= near
         mask[pixels[close, 0], pixels[close, 1]] = True
     mask[y1 : y1 + h, x1 : x1 + w] |= missing
     return mask

@@ -4,8 +4,11 @@ Over a split (:func:`track_split`), each scene of a NOCS-format tree is one sequ
 frames in order (as ``cass generate --video`` writes them): one NOCS result pickle per frame
 under ``out/results/`` (with ``pred_track_ids``), so that ``cass evaluate out/results``
 scores it, and ``out/tracking.json`` / ``tracking.md`` with the tracking metrics
-(:mod:`cass.tracking.metrics`). Over one's own frames (:func:`track_images`): per-frame JSON
-and overlay images, and a GIF of the overlays on request.
+(:mod:`cass.tracking.metrics`). An interrupted run resumes by sequence: a sequence recorded
+in ``out/sequences.json`` is read back, as long as ``out/settings.json`` says its results
+were made with the same settings (otherwise they are refused, never mixed in). Over one's
+own frames (:func:`track_images`): per-frame JSON and overlay images, and a GIF of the
+overlays on request.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ __all__ = ["track_split", "track_images", "gt_noise_estimates", "write_reports",
 
 INITS = ("estimator", "gt-noise")
 GIF_WIDTH = 320  # pixels: the width of overlays.gif
+SEQUENCES = "sequences.json"  # per finished sequence: frames, seconds, network runs
 
 
 def gt_noise_estimates(estimator, record, rng: np.random.Generator, noise=(5.0, 0.02)):
@@ -95,6 +99,7 @@ def track_split(
     overlays: int = 0,
     progress: bool = True,
     seed: int = 0,
+    restart: bool = False,
 ) -> dict:
     """Track every sequence of ``root/split`` and write the results and the metrics.
 
@@ -110,7 +115,10 @@ def track_split(
             ``"gt-noise"`` (from the first frame's ground truth with ``noise``; no births).
         noise: ``(degrees, metres)`` of ``gt-noise`` (see :func:`gt_noise_estimates`).
         limit: the first ``limit`` sequences only.
-        seed: the ``gt-noise`` seed.
+        seed: the ``gt-noise`` seed (sequence ``k`` draws from ``(seed, k)``).
+        restart: when ``out_dir`` holds results made with other settings, delete them and
+            start over; otherwise that is an error. Finished sequences of the same settings
+            are always reused.
 
     Returns:
         The report (also in ``tracking.json``): ``metrics``, ``sequences``, ``classes``,
@@ -120,10 +128,16 @@ def track_split(
 
     from cass.datasets.model_points import ModelPointSource
     from cass.datasets.reader import NocsDataset
-    from cass.evaluation.io import save_result
-    from cass.inference.outputs import draw_overlay, nocs_result
-    from cass.inference.pipeline import Pipeline
-    from cass.inference.run_split import result_name
+    from cass.evaluation.io import read_result_records, save_result
+    from cass.inference.outputs import draw_overlay
+    from cass.inference.pipeline import PIPELINE_REVISION, Pipeline
+    from cass.inference.run_split import (
+        SETTINGS,
+        check_settings,
+        checkpoint_sha256,
+        frame_result,
+        result_name,
+    )
     from cass.tracking.metrics import TrackingEvaluator
     from cass.viz import write_rgb_png
 
@@ -145,7 +159,26 @@ def track_split(
 
         config = replace(config, births=False)
     out = Path(out_dir)
+    settings = {
+        "data": str(Path(root).resolve()),
+        "split": split,
+        "segmenter": seg_name,
+        "segmenter_source": getattr(segmenter, "source", None),
+        "init": init,
+        "noise": list(noise) if init == "gt-noise" else None,
+        "seed": seed if init == "gt-noise" else None,
+        "checkpoint": estimator.source,
+        "checkpoint_sha256": checkpoint_sha256(estimator.source),
+        "votes": estimator.votes,
+        "backend": estimator.backend,
+        "tracker": {k: getattr(config, k) for k in config.__dataclass_fields__},
+        **pipeline.settings(),
+        "pipeline": PIPELINE_REVISION,
+    }
+    check_settings(out, settings, restart)
+    done = _read_sequences(out) if (out / SETTINGS).is_file() else {}
     (out / "results").mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / SETTINGS, json.dumps(settings, indent=2) + "\n")
     models = ModelPointSource(root, split, dataset.kind)
     current = {}
 
@@ -157,16 +190,20 @@ def track_split(
 
     tracker = Tracker(estimator, _FrameSegmenter(), config=config, pipeline=pipeline)
     evaluator = TrackingEvaluator()
-    rng = np.random.default_rng(seed)
-    seconds, frames = 0.0, 0
-    per_seq_time = {}
     bar = tqdm(total=sum(len(v) for v in seqs.values()), unit="frame", disable=not progress)
-    network_runs = 0
-    for scene, refs in seqs.items():
-        network_runs += tracker.stats["estimates"]
+    for index, (scene, refs) in enumerate(seqs.items()):
+        names = [f"{split}/{ref.scene}/{ref.frame}" for ref in refs]
+        paths = [out / "results" / result_name(name) for name in names]
+        if scene in done and all(path.is_file() for path in paths):
+            for ref, path in zip(refs, paths, strict=True):
+                (result,) = read_result_records(path)
+                evaluator.process(result, ref.scene, int(ref.frame))
+            bar.update(len(refs))
+            continue
         tracker.reset()
+        rng = np.random.default_rng((seed, index))
         spent = 0.0
-        for k, ref in enumerate(refs):
+        for k, (ref, name, path) in enumerate(zip(refs, names, paths, strict=True)):
             record = dataset.load(ref)
             current["record"] = record
             t0 = time.perf_counter()
@@ -174,49 +211,50 @@ def track_split(
                 tracker.add(gt_noise_estimates(estimator, record, rng, noise))
             objects = tracker.update(record.color, record.depth, record.intrinsics)
             spent += time.perf_counter() - t0
-            name = f"{split}/{ref.scene}/{ref.frame}"
-            result = nocs_result(objects, name, gt=record.gt_dict())
+            result = frame_result(objects, name, record, models)
             result["pred_track_ids"] = np.array([o.track_id for o in objects], np.int32)
-            try:
-                result["gt_clouds"] = [
-                    models.metric_points(record, i) for i in range(len(record.class_ids))
-                ]
-            except InputError:
-                pass
-            save_result(out / "results" / result_name(name), result)
+            save_result(path, result)
             evaluator.process(result, ref.scene, int(ref.frame))
             if k < overlays:
-                path = out / "overlays" / f"{ref.scene}_{ref.frame}.png"
-                path.parent.mkdir(exist_ok=True)
+                overlay = out / "overlays" / f"{ref.scene}_{ref.frame}.png"
+                overlay.parent.mkdir(exist_ok=True)
                 image = draw_overlay(record.color, record.intrinsics.K, objects)
                 _label_tracks(image, record.intrinsics.K, objects)
-                write_rgb_png(path, image)
+                write_rgb_png(overlay, image)
             bar.update(1)
-        per_seq_time[scene] = (len(refs), spent)
-        seconds += spent
-        frames += len(refs)
+        done[scene] = {
+            "frames": len(refs),
+            "seconds": spent,
+            "estimates": tracker.stats["estimates"],
+        }
+        atomic_write_text(out / SEQUENCES, json.dumps(done, indent=2) + "\n")
     bar.close()
     report = evaluator.evaluate()
+    runs = [done[scene] for scene in seqs]
+    seconds, frames = sum(r["seconds"] for r in runs), sum(r["frames"] for r in runs)
     report["metrics"]["frames_per_second"] = round(frames / seconds, 2) if seconds else None
-    for scene, (n, s) in per_seq_time.items():
+    for scene in seqs:
+        n, s = done[scene]["frames"], done[scene]["seconds"]
         report["sequences"][scene]["frames_per_second"] = round(n / s, 2) if s else None
     report["settings"] = {
+        **settings,
         "data": str(root),
-        "split": split,
-        "segmenter": seg_name,
-        "init": init,
-        "noise": list(noise) if init == "gt-noise" else None,
-        "checkpoint": estimator.source,
-        "votes": estimator.votes,
-        "backend": estimator.backend,
-        "tracker": {k: getattr(config, k) for k in config.__dataclass_fields__},
-        **pipeline.settings(),
         "sequences": len(seqs),
         "frames": frames,
-        "objects_estimated": network_runs + tracker.stats["estimates"],
+        "objects_estimated": sum(r["estimates"] for r in runs),
     }
     write_reports(out, report)
     return report
+
+
+def _read_sequences(out: Path) -> dict:
+    """The finished sequences recorded in ``out/sequences.json`` (none if it is missing or
+    unreadable: those sequences are run again)."""
+    try:
+        done = json.loads((out / SEQUENCES).read_text())
+    except (OSError, ValueError):
+        return {}
+    return done if isinstance(done, dict) else {}
 
 
 def track_images(

@@ -436,7 +436,13 @@ class Tracker:
     def _associate(self, rgb, depth, K, detections: list[Detection]) -> None:
         cfg = self.config
         for t in self.tracks:
-            t.mask = model_mask(t.cloud(), depth, K, confirm=t.lost == 0)
+            t.mask = model_mask(
+                t.cloud(),
+                depth,
+                K,
+                confirm=t.lost == 0,
+                distances=lambda p, bound, t=t: t.distances(t.T, p, bound),
+            )
         iou = mask_ious(
             np.array([d.mask for d in detections]), np.array([t.mask for t in self.tracks])
         )
