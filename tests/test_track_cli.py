@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import cv2
+import numpy as np
 import pytest
 
 from cass.cli import main
@@ -91,13 +93,21 @@ def _own_frames(scene, depth: str, out) -> list[str]:
 
 def test_track_own_frames_writes_json_overlays_and_a_gif(video, tmp_path, capsys):
     out = tmp_path / "own"
-    assert main([*_own_frames(video / "test" / "00000", "*_depth.png", out), "--gif"]) == 0
+    assert main([*_own_frames(video / "test" / "00000", "*_depth.png", out), "--gif", "--mp4"]) == 0
     frames = sorted((out / "frames").glob("*.json"))
     assert len(frames) == 4
     first = json.loads(frames[0].read_text())
     assert first["objects"] and all("track_id" in o for o in first["objects"])
     assert len(list((out / "overlays").glob("*.png"))) == 4
     assert (out / "overlays.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    video = cv2.VideoCapture(str(out / "overlays.mp4"))
+    frames_read = []
+    while (frame := video.read())[0]:
+        frames_read.append(frame[1])
+    assert len(frames_read) == 4 and frames_read[0].shape == (240, 320, 3)
+    first_png = cv2.imread(str(out / "overlays" / "00000.png"))  # the same picture, compressed
+    assert np.abs(frames_read[0].astype(int) - first_png).mean() < 12
+    assert not list(out.glob(".*partial*"))
     assert "4 frames" in capsys.readouterr().out
 
 

@@ -10,7 +10,8 @@ Track the objects of every sequence (scene) of a NOCS-format split, as `cass gen
 writes them: one NOCS result pickle per frame under OUT/results/ (`cass evaluate OUT/results`
 scores it) and OUT/tracking.json / tracking.md with the tracking metrics (5deg5cm, errors,
 IoU25, identity switches, jitter, frames/s; per sequence and per class). Or, with --rgb and
---depth, track one's own sequence: per-frame JSON and overlay images (and a GIF with --gif).
+--depth, track one's own sequence: per-frame JSON and overlay images (and a GIF with --gif,
+an MP4 video with --mp4).
 Method and measured results: docs/tracking.md."""
 
 
@@ -33,6 +34,7 @@ def add_parser(subparsers) -> None:
         help="with --rgb: metres per stored depth unit (default 0.001: millimetres)",
     )
     p.add_argument("--gif", action="store_true", help="with --rgb: also write overlays.gif")
+    p.add_argument("--mp4", action="store_true", help="with --rgb: also write overlays.mp4")
     p.add_argument(
         "--metrics-of",
         metavar="RESULTS",
@@ -158,6 +160,7 @@ def run(args) -> int:
             pipeline=pipeline,
             depth_scale=args.depth_scale,
             gif=args.gif,
+            mp4=args.mp4,
             progress=not args.quiet,
         )
         print(

@@ -269,13 +269,15 @@ def track_images(
     pipeline=None,
     depth_scale: float = 0.001,
     gif: bool = False,
+    mp4: bool = False,
     fps: float = 30.0,
     progress: bool = True,
 ) -> dict:
     """Track one's own sequence of frames (sorted file lists of equal length).
 
     Writes ``out/frames/<i:05d>.json`` (the objects with their track ids),
-    ``out/overlays/<i:05d>.png`` and, with ``gif``, ``out/overlays.gif``.
+    ``out/overlays/<i:05d>.png``, with ``gif`` ``out/overlays.gif`` and with ``mp4``
+    ``out/overlays.mp4`` (MPEG-4 Part 2, full size, at ``fps``).
 
     Returns:
         ``{"frames": n, "tracks": distinct track ids, "frames_per_second": ...}``.
@@ -300,6 +302,7 @@ def track_images(
     (out / "overlays").mkdir(exist_ok=True)
     tracker = Tracker(estimator, segmenter, config=config, pipeline=pipeline)
     ids, seconds, pictures = set(), 0.0, []
+    video = Mp4Writer(out / "overlays.mp4", fps) if mp4 else None
     for i, (rp, dp) in enumerate(
         tqdm(list(zip(rgb_paths, depth_paths, strict=True)), unit="frame", disable=not progress)
     ):
@@ -320,8 +323,12 @@ def track_images(
         write_rgb_png(out / "overlays" / f"{i:05d}.png", image)
         if gif:  # kept small: a long sequence's full-size frames would fill the memory
             pictures.append(gif_frame(image))
+        if video is not None:
+            video.write(image)
     if gif:
         write_gif(out / "overlays.gif", pictures, fps)
+    if video is not None:
+        video.close()
     n = len(rgb_paths)
     return {
         "frames": n,
@@ -379,3 +386,36 @@ def write_gif(path: Path, frames: list, fps: float) -> Path:
     )
     atomic_write_bytes(path, buf.getvalue())
     return Path(path)
+
+
+class Mp4Writer:
+    """An MP4 video (OpenCV's ``mp4v`` codec) of RGB frames, written to a partial file and
+    renamed into place by :meth:`close`; frames of another size are scaled to the first's."""
+
+    def __init__(self, path: Path, fps: float):
+        self.path, self.fps = Path(path), float(fps)
+        self.partial = self.path.with_name(f".{self.path.stem}.partial.mp4")
+        self._writer, self._size = None, None
+
+    def write(self, image: np.ndarray) -> None:
+        """Add ``image (H, W, 3)`` uint8 RGB."""
+        import cv2
+
+        if self._writer is None:
+            self._size = (image.shape[1], image.shape[0])
+            fourcc = cv2.VideoWriter_fourcc(*"mp4v")
+            self._writer = cv2.VideoWriter(str(self.partial), fourcc, self.fps, self._size)
+            if not self._writer.isOpened():
+                raise InputError(f"{self.path}: OpenCV cannot write an MP4 video here")
+        if (image.shape[1], image.shape[0]) != self._size:
+            image = cv2.resize(image, self._size, interpolation=cv2.INTER_AREA)
+        self._writer.write(np.ascontiguousarray(image[..., ::-1]))
+
+    def close(self) -> Path:
+        """Finish the file and move it into place."""
+        import os
+
+        if self._writer is not None:
+            self._writer.release()
+            os.replace(self.partial, self.path)
+        return self.path
