@@ -24,7 +24,7 @@ from cass.errors import InputError
 from cass.inference.estimator import UntrainedCategoryWarning
 from cass.inference.pipeline import PIPELINE_REVISION, Pipeline, ProtocolWarning
 
-__all__ = ["infer_split", "result_name", "check_settings", "checkpoint_sha256", "frame_result"]
+__all__ = ["infer_split", "result_name", "check_settings", "run_settings", "frame_result"]
 
 
 SETTINGS = "settings.json"  # what the results in a folder were made with
@@ -63,6 +63,23 @@ def check_settings(out: Path, settings: dict, restart: bool) -> None:
         f"--out {out}: holds {len(done)} results, but {why}; use another --out or delete "
         f"{out / 'results'}"
     )
+
+
+def run_settings(estimator, root, split: str, segmenter, pipeline: Pipeline) -> dict:
+    """What a folder of results is made with (its ``settings.json``): the data, split,
+    segmenter, pipeline steps and revision, checkpoint and its hash, votes and backend."""
+    return {
+        "data": str(Path(root).resolve()),
+        "split": split,
+        "segmenter": getattr(segmenter, "name", type(segmenter).__name__),
+        "segmenter_source": getattr(segmenter, "source", None),
+        **pipeline.settings(),
+        "pipeline": PIPELINE_REVISION,
+        "checkpoint": estimator.source,
+        "checkpoint_sha256": checkpoint_sha256(estimator.source),
+        "votes": estimator.votes,
+        "backend": estimator.backend,
+    }
 
 
 def result_name(frame_name: str) -> str:
@@ -147,18 +164,7 @@ def infer_split(
         raise InputError(f"{root}/{split}: no complete frames")
     out = Path(out_dir)
     results = out / "results"
-    settings = {
-        "data": str(Path(root).resolve()),
-        "split": split,
-        "segmenter": seg_name,
-        "segmenter_source": getattr(segmenter, "source", None),
-        **pipeline.settings(),
-        "pipeline": PIPELINE_REVISION,
-        "checkpoint": estimator.source,
-        "checkpoint_sha256": checkpoint_sha256(estimator.source),
-        "votes": estimator.votes,
-        "backend": estimator.backend,
-    }
+    settings = run_settings(estimator, root, split, segmenter, pipeline)
     if pipeline.ends == "network":
         settings["end_network"] = estimator.end_network.source
         settings["end_network_sha256"] = checkpoint_sha256(estimator.end_network.source)

@@ -130,13 +130,13 @@ def track_split(
     from cass.datasets.reader import NocsDataset
     from cass.evaluation.io import read_result_records, save_result
     from cass.inference.outputs import draw_overlay
-    from cass.inference.pipeline import PIPELINE_REVISION, Pipeline
+    from cass.inference.pipeline import Pipeline
     from cass.inference.run_split import (
         SETTINGS,
         check_settings,
-        checkpoint_sha256,
         frame_result,
         result_name,
+        run_settings,
     )
     from cass.tracking.metrics import TrackingEvaluator
     from cass.viz import write_rgb_png
@@ -160,20 +160,11 @@ def track_split(
         config = replace(config, births=False)
     out = Path(out_dir)
     settings = {
-        "data": str(Path(root).resolve()),
-        "split": split,
-        "segmenter": seg_name,
-        "segmenter_source": getattr(segmenter, "source", None),
+        **run_settings(estimator, root, split, segmenter, pipeline),
         "init": init,
         "noise": list(noise) if init == "gt-noise" else None,
         "seed": seed if init == "gt-noise" else None,
-        "checkpoint": estimator.source,
-        "checkpoint_sha256": checkpoint_sha256(estimator.source),
-        "votes": estimator.votes,
-        "backend": estimator.backend,
         "tracker": {k: getattr(config, k) for k in config.__dataclass_fields__},
-        **pipeline.settings(),
-        "pipeline": PIPELINE_REVISION,
     }
     check_settings(out, settings, restart)
     done = _read_sequences(out) if (out / SETTINGS).is_file() else {}
