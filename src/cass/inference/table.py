@@ -121,7 +121,11 @@ def ransac_plane(
 
 
 def fit_table_plane(
-    depth: np.ndarray, K: np.ndarray, masks: list[np.ndarray], seed: int = 0
+    depth: np.ndarray,
+    K: np.ndarray,
+    masks: list[np.ndarray],
+    seed: int = 0,
+    max_points: int = 4000,
 ) -> TablePlane | None:
     """The table under the detections, or ``None`` when no plane holds at least
     :data:`MIN_INLIER_FRACTION` of the depth points in a ring around their masks.
@@ -131,6 +135,7 @@ def fit_table_plane(
         K: ``(3, 3)`` intrinsics.
         masks: the detections' ``(H, W)`` bool masks.
         seed: seeds the point subset and RANSAC.
+        max_points: RANSAC runs on at most this many of the ring's points.
     """
     if not masks:
         return None
@@ -142,8 +147,8 @@ def fit_table_plane(
         return None
     points, _ = backproject(depth, K, ring)
     rng = np.random.default_rng(seed)
-    if len(points) > 4000:
-        points = points[rng.choice(len(points), 4000, replace=False)]
+    if len(points) > max_points:
+        points = points[rng.choice(len(points), max_points, replace=False)]
     normal, offset, inliers = ransac_plane(points, seed=seed)
     if inliers.mean() < MIN_INLIER_FRACTION:
         return None

@@ -119,6 +119,7 @@ class TrackerConfig:
             off: refreshes keep the track's reconstruction and skip the dearest step).
         table: keep the rest pose of objects the estimator set on the table exact on the
             table plane fitted in each frame (:meth:`Tracker._snap_to_table`).
+        table_points: depth points around the tracks that each frame's table fit uses.
         shift: correct the position of a track moved by the camera's motion by ICP.
         turn: let ICP also turn a track that the camera's motion does not fit (an object
             moved by hand); off (default), ICP corrects only its position and its
@@ -131,8 +132,8 @@ class TrackerConfig:
     redetect_lost: int = 3
     gate: float = 0.03
     margin: int = 8
-    points: int = 300
-    icp_iterations: int = 10
+    points: int = 150
+    icp_iterations: int = 5
     min_points: int = 30
     min_inliers: float = 0.5
     near: float = 0.012
@@ -154,6 +155,7 @@ class TrackerConfig:
     replace_after: int = 1
     refresh_shape: bool = False
     table: bool = True
+    table_points: int = 1000
     shift: bool = True
     turn: bool = False
 
@@ -380,7 +382,9 @@ class Tracker:
         masks = [t.mask for t in self.tracks if t.mask is not None and t.mask.any()]
         if not resting or not masks or not self.config.table:
             return
-        plane = fit_table_plane(depth, K, masks, seed=self.frame)
+        plane = fit_table_plane(
+            depth, K, masks, seed=self.frame, max_points=self.config.table_points
+        )
         if plane is None:
             return
         for t in resting:
