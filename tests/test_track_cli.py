@@ -131,3 +131,15 @@ def test_bad_arguments_give_one_clear_line(tmp_path, capsys, argv, message):
 def test_mismatched_frame_lists(video, tmp_path, capsys):
     assert main(_own_frames(video / "test" / "00000", "0000_depth.png", tmp_path / "o")) == 2
     assert "one depth image per colour image" in capsys.readouterr().err
+
+
+def test_the_cli_defaults_are_the_trackers():
+    import argparse
+
+    from cass.commands import track
+    from cass.tracking import TrackerConfig
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    track.add_parser(sub)
+    args = sub.choices["track"].parse_args(["data", "--out", "o"])
+    assert args.detect_every == TrackerConfig().detect_every

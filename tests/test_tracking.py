@@ -158,8 +158,8 @@ def test_a_known_camera_motion_is_followed_with_one_id():
     for objs, (T,) in zip(out, frames, strict=True):
         deg, m = _err(objs[0], T)
         assert deg < 1.5 and m < 0.004
-    assert est.calls == 2  # the birth, and the refresh at the detection round of frame 10
-    assert seg.calls == 2
+    assert est.calls == 3  # the birth, and the refreshes at the detection rounds of frames 5, 10
+    assert seg.calls == 3
     assert out[0][0].status == "new" and out[1][0].status == "tracked"
 
 

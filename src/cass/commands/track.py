@@ -60,7 +60,7 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--detect-every",
         type=int,
-        default=10,
+        default=5,
         metavar="K",
         help="run the segmenter (and re-estimate the tracks) every K frames",
     )

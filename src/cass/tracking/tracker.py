@@ -128,7 +128,7 @@ class TrackerConfig:
             laptops did more harm than good).
     """
 
-    detect_every: int = 10
+    detect_every: int = 5
     redetect_lost: int = 3
     gate: float = 0.03
     margin: int = 8
