@@ -41,6 +41,14 @@ def add_parser(sub) -> None:
         help="each scene one continuous 30 Hz sequence along a smooth hand-held camera path",
     )
     p.add_argument(
+        "--moved",
+        type=float,
+        default=0.0,
+        metavar="SHARE",
+        help="with --video: the share of sequences in which one object is pushed across the "
+        "table (default 0)",
+    )
+    p.add_argument(
         "--instances",
         type=int,
         default=0,
@@ -89,6 +97,7 @@ def run(args) -> int:
         intrinsics=Intrinsics.parse(args.intrinsics, w, h),
         models=args.models,
         video=args.video,
+        moved=args.moved,
     )
     stats = generate(cfg, workers=args.workers, shard=_shard(args.shard), progress=not args.quiet)
     print(

@@ -12,7 +12,7 @@ import functools
 import json
 import os
 import zlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +57,8 @@ class GenerateConfig:
             Hz along a smooth hand-held-like camera path
             (:func:`cass.datasets.camera_path.camera_path`), instead of independent
             viewpoints.
+        moved: with ``video``, the share of sequences in which one object is pushed across
+            the table (:func:`cass.datasets.object_motion.push_path`).
     """
 
     out: str
@@ -72,6 +74,7 @@ class GenerateConfig:
     models: str = ""
     scene: SceneConfig = field(default_factory=SceneConfig)
     video: bool = False
+    moved: float = 0.0
 
     def validate(self) -> None:
         if self.split not in SPLITS:
@@ -83,6 +86,10 @@ class GenerateConfig:
             raise InputError(f"--instances {self.instances}: must be >= 0")
         if self.seed < 0:
             raise InputError(f"--seed {self.seed}: must be >= 0")
+        if not 0 <= self.moved <= 1:
+            raise InputError(f"--moved {self.moved}: expected a share in [0, 1]")
+        if self.moved and not self.video:
+            raise InputError(f"--moved {self.moved}: objects are moved only in --video sequences")
         resolve(self.categories)
         if self.models:
             _model_source(self.models)  # raises InputError for a folder without models
@@ -108,6 +115,8 @@ class GenerateConfig:
         d.pop("out")
         if not self.video:
             d.pop("video")  # manifests of still splits read as before
+        if not self.moved:
+            d.pop("moved")  # and of sequences where nothing moves
         return d
 
 
@@ -202,12 +211,25 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
 
         prng = np.random.default_rng([cfg.seed, split_id, scene_idx, 2])
         path = camera_path(scene, prng, cfg.frames_per_scene, scene_cfg=cfg.scene)
+    push = None
+    if cfg.moved:  # drawn from the scene's own seed: any frame is the same whatever is redone
+        from cass.datasets.object_motion import push_path
+
+        mrng = np.random.default_rng([cfg.seed, split_id, scene_idx, 3])
+        if mrng.random() < cfg.moved:
+            push = push_path(scene, mrng, cfg.frames_per_scene)
     for f in todo:
         frng = np.random.default_rng([cfg.seed, split_id, scene_idx, f, 1])
         T_world_cam = sample_camera(scene, frng, cfg.scene) if path is None else path[f]
+        frame_scene = scene
+        if push is not None:
+            k, poses = push
+            objects = list(scene.objects)
+            objects[k] = replace(objects[k], T_world_obj=poses[f])
+            frame_scene = replace(scene, objects=objects)
         record = render_frame(
             renderer,
-            scene,
+            frame_scene,
             T_world_cam,
             cfg.intrinsics,
             frng,
