@@ -52,6 +52,7 @@ def test_a_push_stays_on_the_table_smooth_and_away_from_the_others(seed):
     steps = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
     assert steps.max() < 0.012  # metres per frame at 30 Hz: a push, not a jump
     k2, again = push_path(scene, np.random.default_rng(seed), 60)
+    assert k2 == k
     np.testing.assert_array_equal(poses, again)
 
 

@@ -24,9 +24,8 @@ DISTANCE_M = (0.05, 0.15)  # metres it slides
 TURN_DEG = 45.0  # at most this many degrees about the vertical, either way
 
 
-def _clear_distance(scene: Scene, k: int, p: np.ndarray) -> float:
-    """The smallest table-plane distance from ``p`` to the other objects' centres."""
-    others = [o.T_world_obj[:3, 3] for i, o in enumerate(scene.objects) if i != k]
+def _clear_distance(others: list[np.ndarray], p: np.ndarray) -> float:
+    """The smallest table-plane distance from ``p`` to the ``others``' centres."""
     if not others:
         return np.inf
     d = np.asarray(others)[:, [0, 2]] - p[[0, 2]]
@@ -67,11 +66,11 @@ def push_path(
     distance = rng.uniform(*DISTANCE_M)
     turn = np.deg2rad(rng.uniform(-TURN_DEG, TURN_DEG))
     hx, hz = scene.table_half
-    clearance = _clear_distance(scene, k, p0)
+    clearance = _clear_distance(others, p0)
     while distance > 0.005:  # on the table, and no nearer the others than it was
         end = p0 + distance * direction
         if abs(end[0]) < hx - 0.05 and abs(end[2]) < hz - 0.05:
-            if _clear_distance(scene, k, end) >= clearance:
+            if _clear_distance(others, end) >= clearance:
                 break
         distance *= 0.7
     else:
