@@ -12,7 +12,7 @@ applied after the camera's.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from cass.geometry.transforms import compose_srt
 
@@ -27,9 +27,10 @@ def pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 def blend(M_old: np.ndarray, M_new: np.ndarray, weight: float) -> np.ndarray:
     """``(4, 4)`` the rigid motion ``weight`` of the way from ``M_old`` to ``M_new``
     (rotation by slerp, translation linearly); ``weight`` 1 gives ``M_new``, 0 ``M_old``."""
-    rots = Rotation.from_matrix(np.stack([M_old[:3, :3], M_new[:3, :3]]))
+    R_old = M_old[:3, :3]
+    turn = Rotation.from_matrix(R_old.T @ M_new[:3, :3]).as_rotvec()  # slerp, as a rotvec
     out = np.eye(4)
-    out[:3, :3] = Slerp([0.0, 1.0], rots)([weight]).as_matrix()[0]
+    out[:3, :3] = R_old @ Rotation.from_rotvec(weight * turn).as_matrix()
     out[:3, 3] = (1 - weight) * M_old[:3, 3] + weight * M_new[:3, 3]
     return out
 
