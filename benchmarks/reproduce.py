@@ -8,8 +8,8 @@ Each row is one `cass train` of the same config (the same schedule, data and see
 override (:data:`ROWS`): the full model, the four ablations, the full model's second seed
 and the NOCS-map baseline. A row whose ``model.pt`` exists is done; one with a
 ``checkpoint.pt`` is resumed (exactly); the others start. Each training runs in its own
-process, its log in ``RUNS/<row>/train.log``, its wall time summed over resumes in
-``RUNS/<row>/time.json``.
+process, its log in ``RUNS/<row>/train.log``; its training time is read from the run's own
+``scalars.csv`` (:func:`train_seconds`), so a run stopped and resumed is counted whole.
 
 Then every trained row is scored on ``--split`` with ground-truth masks under
 ``Pipeline.paper()`` (the network as the paper scores it) and ``Pipeline()`` (our default
@@ -22,12 +22,12 @@ to every row (e.g. a smoke test with a few iterations).
 from __future__ import annotations
 
 import argparse
+import csv
 import hashlib
 import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,23 +59,40 @@ def train_command(config: str, data: str, out: Path, row: str, extra: list[str])
 
 
 def train_row(config: str, data: str, out: Path, row: str, extra: list[str], threads: int) -> None:
-    """Train (or resume) one row in its own process; add its wall time to ``time.json``."""
+    """Train (or resume) one row in its own process."""
     out.mkdir(parents=True, exist_ok=True)
     cmd = train_command(config, data, out, row, extra)
     env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "src"), env.get("PYTHONPATH")]))
     print(f"[{row}] {' '.join(cmd[2:])}", flush=True)
-    t0 = time.perf_counter()
     with open(out / "train.log", "a") as log:
         done = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
-    seconds = time.perf_counter() - t0
-    stamp = out / "time.json"
-    before = json.loads(stamp.read_text())["seconds"] if stamp.is_file() else 0.0
-    stamp.write_text(json.dumps({"seconds": before + seconds}))
     if done.returncode != 0:
         raise SystemExit(
             f"[{row}] training failed (exit {done.returncode}); see {out / 'train.log'}"
         )
+
+
+def train_seconds(out: Path) -> float:
+    """The seconds a run's iterations took, from its ``scalars.csv``: each logged
+    ``sec_per_it`` times the iterations since the previous log of its stage (a log redone
+    after a resume counts once; checkpointing and validation are not counted); 0 without
+    the file."""
+    path = out / "scalars.csv"
+    if not path.is_file():
+        return 0.0
+    per_stage: dict[str, dict[int, float]] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            if row["name"] == "sec_per_it":
+                per_stage.setdefault(row["stage"], {})[int(row["iteration"])] = float(row["value"])
+    seconds = 0.0
+    for logs in per_stage.values():
+        before = 0
+        for it in sorted(logs):
+            seconds += (it - before) * logs[it]
+            before = it
+    return seconds
 
 
 def _digest(path: Path) -> str:
@@ -183,8 +200,7 @@ def main(argv=None) -> int:
         if not (out / "model.pt").is_file():
             print(f"[{row}] not trained; left out of the table", flush=True)
             continue
-        stamp = out / "time.json"
-        times[row] = json.loads(stamp.read_text())["seconds"] if stamp.is_file() else 0.0
+        times[row] = train_seconds(out)
         print(f"[{row}] scoring on {args.split}", flush=True)
         scored[row] = score_row(out, args.data, args.split, args.limit, args.device)
     runs.mkdir(parents=True, exist_ok=True)

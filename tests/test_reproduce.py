@@ -45,3 +45,17 @@ def test_table_has_every_metric_of_every_row_and_pipeline():
     assert lines[2].startswith("| CASS (full) | paper | 0.0 | 1.0") and lines[2].endswith(
         "| 2.00 |"
     )
+
+
+def test_training_time_is_read_from_the_runs_own_log(tmp_path):
+    assert reproduce.train_seconds(tmp_path) == 0.0
+    rows = [
+        "stage,iteration,step,name,value",
+        "1,50,50,loss,3.0",
+        "1,50,50,sec_per_it,0.5",
+        "1,100,100,sec_per_it,0.7",
+        "1,100,100,sec_per_it,0.6",  # the same log redone after a resume: counted once
+        "2,50,150,sec_per_it,2.0",
+    ]
+    (tmp_path / "scalars.csv").write_text("\n".join(rows) + "\n")
+    assert reproduce.train_seconds(tmp_path) == 50 * 0.5 + 50 * 0.6 + 50 * 2.0
