@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from cass.errors import InputError
 from cass.geometry.rotations import axis_angle_to_matrix
@@ -12,7 +13,7 @@ from cass.inference.records import Detection, ObjectEstimate
 from cass.segmentation.metrics import mask_ious
 from cass.tracking import TrackedObject, Tracker, TrackerConfig
 from cass.tracking.associate import assign
-from cass.tracking.observe import model_mask
+from cass.tracking.observe import model_mask, observe
 
 K = np.array([[200.0, 0, 79.5], [0, 200.0, 59.5], [0, 0, 1]])
 H, W = 120, 160
@@ -209,6 +210,26 @@ def test_model_mask_and_association():
     np.testing.assert_allclose(mask_ious(np.array([mask, empty]), mm[None])[:, 0], [iou, 0.0])
     assert assign(np.array([[0.9, 0.2], [0.8, 0.1]]), 0.3) == [(0, 0)]
     assert assign(np.array([[0.5, 0.6], [0.7, 0.1]]), 0.3) == [(0, 1), (1, 0)]
+
+
+def test_observe_keeps_the_depth_near_the_model_and_sees_an_object_at_the_edge():
+    T = _pose(10.0)
+    depth, (mask,) = _render([T])
+    cloud = RECON @ T[:3, :3].T + T[:3, 3]
+    o = observe(cloud, depth, K, gate=0.01, n=10**6)
+    assert o.in_view and len(o.points) > 0.9 * mask.sum()  # the box's pixels, not the wall's
+    assert np.all(cKDTree(cloud).query(o.points)[0] <= 0.01)
+    np.testing.assert_array_equal(depth[o.pixels[:, 0], o.pixels[:, 1]], o.points[:, 2])
+    assert len(observe(cloud, depth, K, gate=0.01, n=50).points) == 50
+    # the centre beyond the left edge (the box is about 40 pixels wide): in view while at
+    # least 30% of the model is inside
+    z = T[2, 3]
+    for u_centre, seen in ((-3.0, True), (-14.0, False)):
+        shifted = cloud + [(u_centre - K[0, 2]) * z / K[0, 0] - T[0, 3], 0.0, 0.0]
+        u = shifted[:, 0] / shifted[:, 2] * K[0, 0] + K[0, 2]
+        assert abs(np.mean(u >= 0) - 0.3) > 0.1  # clearly one side of it
+        assert (np.mean(u >= 0) >= 0.3) == seen
+        assert observe(shifted, depth, K, gate=0.01).in_view == seen
 
 
 def test_bad_frames_give_one_clear_error():

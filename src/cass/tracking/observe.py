@@ -27,8 +27,9 @@ class Observation:
     Attributes:
         points: ``(P, 3)`` camera-frame points, metres, at most the requested number.
         pixels: ``(P, 2)`` their (row, col).
-        in_view: whether the posed reconstruction's centre projects inside the image in
-            front of the camera.
+        in_view: whether at least ``view_share`` of the posed reconstruction's points
+            project inside the image in front of the camera (an object at the image's edge
+            is in view while enough of it shows).
         region_pixels: pixels of the silhouette searched (before the gate).
     """
 
@@ -83,6 +84,7 @@ def observe(
     n: int = 300,
     seed: int = 0,
     distances=None,
+    view_share: float = 0.3,
 ) -> Observation:
     """The depth points near a posed reconstruction.
 
@@ -97,13 +99,13 @@ def observe(
         distances: ``distances(points (P, 3), bound) -> (P,)`` each point's distance to
             ``cloud`` (inf beyond ``bound``), when the caller has a k-d tree of it already;
             by default one is built.
+        view_share: the smallest share of ``cloud`` inside the image of an object in view.
     """
     H, W = depth.shape
-    centre = cloud.mean(0)
-    in_view = False
-    if centre[2] > 0.05:
-        u, v = project(centre[None], K)[0]
-        in_view = bool(0 <= u < W and 0 <= v < H)
+    front = cloud[cloud[:, 2] > 0.05]
+    u, v = project(front, K).T if len(front) else (np.zeros(0), np.zeros(0))
+    inside = np.count_nonzero((u >= 0) & (u < W) & (v >= 0) & (v < H))
+    in_view = bool(inside >= view_share * len(cloud))
     empty = Observation(np.zeros((0, 3)), np.zeros((0, 2), np.int64), in_view, 0)
     sil = _silhouette(cloud, K, (H, W), margin)
     if sil is None:
