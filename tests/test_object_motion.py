@@ -12,6 +12,7 @@ import pytest
 
 from cass.datasets.generate import GenerateConfig, generate
 from cass.datasets.object_motion import DISTANCE_M, TURN_DEG, push_path
+from cass.datasets.reader import NocsDataset
 from cass.datasets.scene import PlacedObject, Scene
 from cass.datasets.writer import frame_paths
 from cass.errors import InputError
@@ -92,7 +93,12 @@ def test_generate_moved_writes_the_push_into_the_ground_truth(tmp_path):
     changed = {p for p in pairs if not np.allclose(first[p], last[p], atol=1e-4)}
     assert changed  # one object moved relative to the others ...
     movers = set.intersection(*(set(p) for p in changed))
-    assert len(movers) == 1  # ... and only one
+    assert len(movers) == 1  # ... and only one, which the ground truth names as moved
+    data = NocsDataset(tmp_path, "test")
+    for k in (0, 39):
+        record = data[k]
+        assert record.moved.tolist() == [int(i in movers) for i in record.instance_ids]
+        assert record.gt_dict()["gt_moved"].tolist() == record.moved.tolist()
     # deterministic: a frame made again is the same
     gt = frame_paths(tmp_path, "test", 0, 30)["gt"]
     before = gt.read_bytes()

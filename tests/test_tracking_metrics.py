@@ -111,3 +111,20 @@ def test_folder_report_and_frame_names(tmp_path):
     assert list(r["classes"]) == ["camera"]
     assert "| 00003 |" in markdown(r)
     assert frame_key("real_test/scene_1/0012") == ("scene_1", 12)
+
+
+def test_moved_objects_are_scored_apart():
+    """Sequence a: a moved object, exact in one frame of two; sequence b: one at rest, exact."""
+    moved = [_frame([(0.0, (0, 0, 0))], ids=[1]), _frame([(20.0, (0, 0, 0))], ids=[1])]
+    for f in moved:
+        f["gt_moved"] = np.ones(1, np.int32)
+    still = [_frame([(0.0, (0, 0, 0))], ids=[1]) for _ in range(3)]
+    items = [(f, "a", k) for k, f in enumerate(moved)] + [(f, "b", k) for k, f in enumerate(still)]
+    report = evaluate_records(items)
+    assert report["metrics"]["5deg5cm"] == pytest.approx(80.0)
+    m, rest = report["motion"]["moved"], report["motion"]["at rest"]
+    assert (m["objects"], m["object_frames"], m["5deg5cm"]) == (1, 2, 50.0)
+    assert (rest["objects"], rest["object_frames"], rest["5deg5cm"]) == (1, 3, 100.0)
+    assert "Moved objects" in markdown(report)
+    plain = evaluate_records((f, "b", k) for k, f in enumerate(still))
+    assert "motion" not in plain and "Moved objects" not in markdown(plain)

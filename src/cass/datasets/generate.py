@@ -236,6 +236,10 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
             f"{cfg.split}/{scene_idx:05d}/{f:04d}",
             noise,
         )
+        if push is not None:  # which object moves, for scoring it apart
+            record.moved = (record.instance_ids == scene.objects[push[0]].instance_id).astype(
+                np.int32
+            )
         write_frame(cfg.out, cfg.split, scene_idx, f, record)
     renderer.forget(prefix="background/")  # object meshes stay cached for the next scene
     return len(todo)

@@ -302,7 +302,8 @@ class NocsDataset:
     def _from_gt_pickle(self, path: Path, frame: _Frame) -> dict:
         """NOCS ``gts/`` dict (``gt_RTs``, ``gt_class_ids``, ``gt_scales``, ``gt_bboxes`` and
         the mugs' ``handle_visibility``; cass trees add ``gt_instance_ids``,
-        ``gt_model_ids`` and write ``gt_handle_visibility``). Rows map to mask ids by
+        ``gt_model_ids``, ``gt_moved`` in sequences with a moved object, and write
+        ``gt_handle_visibility``). Rows map to mask ids by
         ``gt_instance_ids`` or, as in the NOCS release, follow the ascending ids of the
         annotated instances, whose classes they must have."""
         gt = load_pickle(path)
@@ -351,7 +352,11 @@ class NocsDataset:
             bboxes = _bboxes(frame.mask, list(ids))
         else:
             bboxes = array_of(gt, path, "gt_bboxes", (4,), n, np.float64).astype(np.int32)
+        moved = gt.get("gt_moved")
+        if moved is not None:
+            moved = array_of(gt, path, "gt_moved", (), n, np.int64).astype(np.int32)
         return dict(
+            moved=moved,
             instance_ids=ids,
             class_ids=class_ids,
             model_ids=models,

@@ -35,6 +35,9 @@ class FrameRecord:
         scales: ``(N, 3)`` normalised box extents.
         handle_visibility: ``(N,)`` int, 0 only for mugs whose handle is hidden.
         bboxes: ``(N, 4)`` int ``(y1, x1, y2, x2)`` of each mask, y2/x2 exclusive.
+        moved: ``(N,)`` int, 1 for an object that is moved somewhere in its video sequence
+            (``cass generate --video --moved``), or ``None`` where the data does not say
+            (real data, stills).
     """
 
     name: str
@@ -51,6 +54,7 @@ class FrameRecord:
     handle_visibility: np.ndarray
     bboxes: np.ndarray
     extras: dict = field(default_factory=dict)
+    moved: np.ndarray | None = None
 
     @property
     def sizes(self) -> np.ndarray:
@@ -80,4 +84,5 @@ class FrameRecord:
             "gt_handle_visibility": self.handle_visibility.astype(np.int32),
             "gt_instance_ids": self.instance_ids.astype(np.int32),
             "gt_model_ids": list(self.model_ids),
+            **({} if self.moved is None else {"gt_moved": self.moved.astype(np.int32)}),
         }

@@ -15,6 +15,9 @@ A result record is a dict with these keys (``G`` ground truths, ``P`` prediction
   each the ``(K, 3)`` ground-truth model cloud in the same frame, or ``None``. Both are
   needed for the reconstruction metrics.
 - ``gt_bboxes`` / ``pred_bboxes`` ``(N, 4)``, optional: 2D boxes (y1, x1, y2, x2); not used.
+- ``gt_instance_ids`` ``(G,)``, ``pred_track_ids`` ``(P,)`` and ``gt_moved`` ``(G,)`` (1 for
+  an object moved during its video sequence), optional: read by the tracking metrics
+  (:mod:`cass.tracking.metrics`) only.
 
 Poses may carry scale (``s*R``) with normalised extents, or be rigid with metric extents:
 only the box they place in the camera frame is scored. Arrays may be float32 or float64;

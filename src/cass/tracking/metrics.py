@@ -18,6 +18,10 @@ lies within half the object's box diagonal. Over the ground-truth object-frames:
 - ``jitter_deg`` / ``jitter_mm``: mean frame-to-frame change of the pose error, in the
   object's frame, between consecutive frames matched (to the same track): for an object at
   rest, the frame-to-frame wobble of its estimate (for a symmetric one, of its axis).
+
+Where the records say which objects are moved during their sequence (``gt_moved``, as
+``cass generate --video --moved`` writes it), ``motion`` holds the same metrics for the
+moved objects and for those at rest, apart.
 """
 
 from __future__ import annotations
@@ -134,6 +138,7 @@ class TrackingEvaluator:
         self.objects: dict = {}  # (sequence, instance) -> frames, matched, switches, ...
         self._last: dict = {}  # (sequence, instance) -> (frame, track, R_err, axis, d_err)
         self.with_ids = True
+        self.with_motion = False  # some record said which objects are moved
 
     def process(self, record: Mapping, sequence: str, frame: int) -> None:
         """Add one frame's result record (the NOCS keys, ``gt_instance_ids`` where given and
@@ -144,6 +149,10 @@ class TrackingEvaluator:
         gt_scales = np.asarray(record["gt_scales"], np.float64).reshape(G, 3)
         handles = np.asarray(record.get("gt_handle_visibility", np.ones(G)), int).reshape(-1)
         inst = np.asarray(record.get("gt_instance_ids", np.arange(G)), int).reshape(-1)
+        moved = record.get("gt_moved")
+        if moved is not None:
+            self.with_motion = True
+        moved = np.zeros(G, int) if moved is None else np.asarray(moved, int).reshape(-1)
         pred_cls = np.asarray(record["pred_class_ids"]).reshape(-1)
         P = len(pred_cls)
         pred_RTs = np.asarray(record["pred_RTs"], np.float64).reshape(P, 4, 4)
@@ -155,11 +164,14 @@ class TrackingEvaluator:
         for g in range(G):
             key = (sequence, int(inst[g]))
             obj = self.objects.setdefault(
-                key, {"frames": 0, "matched": 0, "switches": 0, "track": None, "class": 0}
+                key,
+                {"frames": 0, "matched": 0, "switches": 0, "track": None, "class": 0, "moved": 0},
             )
             obj["frames"] += 1
             obj["class"] = int(gt_cls[g])
+            obj["moved"] |= int(moved[g])
             row = {"sequence": sequence, "class_id": int(gt_cls[g]), "matched": g in pairs}
+            row["key"] = key
             self.rows.append(row)
             if g not in pairs:
                 continue
@@ -193,8 +205,9 @@ class TrackingEvaluator:
             self._last[key] = (frame, track, E, d, sym)
 
     def evaluate(self) -> dict:
-        """``{"metrics": ..., "sequences": {name: ...}, "classes": {name: ...}}``, each a
-        dict of the module docstring's metrics."""
+        """``{"metrics": ..., "sequences": {name: ...}, "classes": {name: ...}}`` and, where
+        the records say which objects are moved, ``"motion": {"moved": ..., "at rest":
+        ...}``; each a dict of the module docstring's metrics."""
         seqs: dict = defaultdict(list)
         classes: dict = defaultdict(list)
         for r in self.rows:
@@ -204,7 +217,7 @@ class TrackingEvaluator:
         def objs(pred) -> dict:
             return {k: v for k, v in self.objects.items() if pred(k, v)}
 
-        return {
+        report = {
             "metrics": _summary(self.rows, self.objects, self.with_ids),
             "sequences": {
                 s: _summary(rows, objs(lambda k, v, s=s: k[0] == s), self.with_ids)
@@ -217,6 +230,13 @@ class TrackingEvaluator:
                 for c, rows in sorted(classes.items(), key=lambda kv: by_name(kv[0]).id)
             },
         }
+        if self.with_motion:
+            report["motion"] = {}
+            for name, flag in (("moved", 1), ("at rest", 0)):
+                rows = [r for r in self.rows if self.objects[r["key"]]["moved"] == flag]
+                which = objs(lambda k, v, flag=flag: v["moved"] == flag)
+                report["motion"][name] = _summary(rows, which, self.with_ids)
+        return report
 
 
 def _angle_of(R: np.ndarray) -> float:

@@ -40,13 +40,17 @@ def _table(title: str, rows: dict, extra=()) -> list[str]:
 
 
 def markdown(report: dict) -> str:
-    """The report's overall, per-class and per-sequence tables."""
+    """The report's overall, per-class and per-sequence tables (and moved against at rest,
+    where the report has them)."""
     m = report["metrics"]
     fps = (("frames_per_second", "frames/s"),)
     lines = ["# Tracking", ""]
     lines += _table("all", {"all": m}, fps)
     lines += ["", "## Per class", ""]
     lines += _table("class", report.get("classes", {}))
+    if report.get("motion"):
+        lines += ["", "## Moved objects and objects at rest", ""]
+        lines += _table("objects", report["motion"])
     lines += ["", "## Per sequence", ""]
     lines += _table("sequence", report.get("sequences", {}), fps)
     return "\n".join(lines) + "\n"
