@@ -143,3 +143,4 @@ def test_the_cli_defaults_are_the_trackers():
     track.add_parser(sub)
     args = sub.choices["track"].parse_args(["data", "--out", "o"])
     assert args.detect_every == TrackerConfig().detect_every
+    assert (not args.no_refresh_shape) == TrackerConfig().refresh_shape

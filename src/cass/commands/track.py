@@ -70,9 +70,9 @@ def add_parser(subparsers) -> None:
         help="run the network only for new and lost tracks, not at every detection round",
     )
     p.add_argument(
-        "--refresh-shape",
+        "--no-refresh-shape",
         action="store_true",
-        help="refreshes run the shape fit too (slower; default: only new and lost tracks)",
+        help="refreshes skip the shape fit (faster; it then runs for new and lost tracks only)",
     )
     p.add_argument("--limit", type=int, metavar="N", help="only the first N sequences")
     p.add_argument(
@@ -139,7 +139,7 @@ def run(args) -> int:
         TrackerConfig(),
         detect_every=args.detect_every,
         refresh=not args.no_refresh,
-        refresh_shape=args.refresh_shape,
+        refresh_shape=not args.no_refresh_shape,
     )
     if args.rgb is not None:
         rgb, depth = sorted(glob.glob(args.rgb)), sorted(glob.glob(args.depth))

@@ -117,6 +117,7 @@ class TrackerConfig:
             estimates in a row disagreed with it (1: the first).
         refresh_shape: refreshes run the estimator's shape fit too (cameras and laptops;
             off: refreshes keep the track's reconstruction and skip the dearest step).
+            It pays for its time (measured: docs/tracking.md).
         table: keep the rest pose of objects the estimator set on the table exact on the
             table plane fitted in each frame (:meth:`Tracker._snap_to_table`).
         table_points: depth points around the tracks that each frame's table fit uses.
@@ -153,7 +154,7 @@ class TrackerConfig:
     agree_m: float = 0.03
     max_fused: int = 5
     replace_after: int = 1
-    refresh_shape: bool = False
+    refresh_shape: bool = True
     table: bool = True
     table_points: int = 1000
     shift: bool = True
