@@ -218,12 +218,14 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
         mrng = np.random.default_rng([cfg.seed, split_id, scene_idx, 3])
         if mrng.random() < cfg.moved:
             push = push_path(scene, mrng, cfg.frames_per_scene)
+        if push is not None:
+            k, poses = push
+            pushed_id = scene.objects[k].instance_id
     for f in todo:
         frng = np.random.default_rng([cfg.seed, split_id, scene_idx, f, 1])
         T_world_cam = sample_camera(scene, frng, cfg.scene) if path is None else path[f]
         frame_scene = scene
         if push is not None:
-            k, poses = push
             objects = list(scene.objects)
             objects[k] = replace(objects[k], T_world_obj=poses[f])
             frame_scene = replace(scene, objects=objects)
@@ -237,9 +239,7 @@ def _render_scene(cfg: GenerateConfig, scene_idx: int) -> int:
             noise,
         )
         if push is not None:  # which object moves, for scoring it apart
-            record.moved = (record.instance_ids == scene.objects[push[0]].instance_id).astype(
-                np.int32
-            )
+            record.moved = (record.instance_ids == pushed_id).astype(np.int32)
         write_frame(cfg.out, cfg.split, scene_idx, f, record)
     renderer.forget(prefix="background/")  # object meshes stay cached for the next scene
     return len(todo)

@@ -24,12 +24,15 @@ DISTANCE_M = (0.05, 0.15)  # metres it slides
 TURN_DEG = 45.0  # at most this many degrees about the vertical, either way
 
 
+def _plane_distances(others: list[np.ndarray], p: np.ndarray) -> np.ndarray:
+    """``(len(others),)`` table-plane distances from ``p`` to the ``others``' centres."""
+    d = np.asarray(others).reshape(-1, 3)[:, [0, 2]] - p[[0, 2]]
+    return np.sqrt((d * d).sum(1))
+
+
 def _clear_distance(others: list[np.ndarray], p: np.ndarray) -> float:
     """The smallest table-plane distance from ``p`` to the ``others``' centres."""
-    if not others:
-        return np.inf
-    d = np.asarray(others)[:, [0, 2]] - p[[0, 2]]
-    return float(np.sqrt((d * d).sum(1)).min())
+    return float(_plane_distances(others, p).min()) if others else np.inf
 
 
 def push_path(
@@ -57,7 +60,7 @@ def push_path(
     p0 = T0[:3, 3]
     others = [o.T_world_obj[:3, 3] for i, o in enumerate(scene.objects) if i != k]
     if others:  # away from the nearest other object, give or take 45 degrees
-        near = min(others, key=lambda q: float(np.linalg.norm((q - p0)[[0, 2]])))
+        near = others[int(np.argmin(_plane_distances(others, p0)))]
         away = (p0 - near)[[0, 2]]
         heading = np.arctan2(away[1], away[0]) + rng.uniform(-np.pi / 4, np.pi / 4)
     else:

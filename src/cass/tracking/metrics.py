@@ -134,7 +134,7 @@ class TrackingEvaluator:
         self.reset()
 
     def reset(self) -> None:
-        self.rows: list[dict] = []  # one per ground-truth object-frame
+        self.rows: list[dict] = []  # one per ground-truth object-frame, its object's key
         self.objects: dict = {}  # (sequence, instance) -> frames, matched, switches, ...
         self._last: dict = {}  # (sequence, instance) -> (frame, track, R_err, axis, d_err)
         self.with_ids = True
@@ -170,8 +170,7 @@ class TrackingEvaluator:
             obj["frames"] += 1
             obj["class"] = int(gt_cls[g])
             obj["moved"] |= int(moved[g])
-            row = {"sequence": sequence, "class_id": int(gt_cls[g]), "matched": g in pairs}
-            row["key"] = key
+            row = {"key": key, "class_id": int(gt_cls[g]), "matched": g in pairs}
             self.rows.append(row)
             if g not in pairs:
                 continue
@@ -211,7 +210,7 @@ class TrackingEvaluator:
         seqs: dict = defaultdict(list)
         classes: dict = defaultdict(list)
         for r in self.rows:
-            seqs[r["sequence"]].append(r)
+            seqs[r["key"][0]].append(r)
             classes[by_id(r["class_id"]).name].append(r)
 
         def objs(pred) -> dict:

@@ -39,14 +39,18 @@ class Observation:
     region_pixels: int
 
 
-def _silhouette(cloud: np.ndarray, K: np.ndarray, shape, margin: int):
-    """The widened convex hull of the projected ``cloud (M, 3)``: a bool crop and its
+def _front_pixels(cloud: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``(F, 2)`` (u, v) of the points of ``cloud (M, 3)`` in front of the camera."""
+    front = cloud[cloud[:, 2] > 0.05]
+    return project(front, K) if len(front) else np.zeros((0, 2))
+
+
+def _silhouette(uv: np.ndarray, shape, margin: int):
+    """The widened convex hull of the projected points ``uv (F, 2)``: a bool crop and its
     ``(y1, x1)`` origin, or ``None`` when nothing of it falls in the image."""
     H, W = shape
-    front = cloud[cloud[:, 2] > 0.05]
-    if len(front) < 3:
+    if len(uv) < 3:
         return None
-    uv = project(front, K)
     x1, y1 = np.floor(uv.min(0)).astype(int) - margin
     x2, y2 = np.ceil(uv.max(0)).astype(int) + margin + 1
     x1, y1, x2, y2 = max(x1, 0), max(y1, 0), min(x2, W), min(y2, H)
@@ -102,12 +106,12 @@ def observe(
         view_share: the smallest share of ``cloud`` inside the image of an object in view.
     """
     H, W = depth.shape
-    front = cloud[cloud[:, 2] > 0.05]
-    u, v = project(front, K).T if len(front) else (np.zeros(0), np.zeros(0))
+    uv = _front_pixels(cloud, K)
+    u, v = uv.T
     inside = np.count_nonzero((u >= 0) & (u < W) & (v >= 0) & (v < H))
     in_view = bool(inside >= view_share * len(cloud))
     empty = Observation(np.zeros((0, 3)), np.zeros((0, 2), np.int64), in_view, 0)
-    sil = _silhouette(cloud, K, (H, W), margin)
+    sil = _silhouette(uv, (H, W), margin)
     if sil is None:
         return empty
     points, pixels, area = _backproject_crop(depth, K, *sil)
@@ -143,7 +147,7 @@ def model_mask(
     silhouette. ``distances`` is as :func:`observe` takes it."""
     H, W = depth.shape
     mask = np.zeros((H, W), bool)
-    sil = _silhouette(cloud, K, (H, W), 0)
+    sil = _silhouette(_front_pixels(cloud, K), (H, W), 0)
     if sil is None:
         return mask
     crop, (y1, x1) = sil
