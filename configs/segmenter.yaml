@@ -43,6 +43,7 @@ category:
   enabled: true
   width: 64
   points: 256
+  table: false
   sample_points: 512
   iterations: 5000
   batch_size: 64

@@ -56,6 +56,9 @@ def test_bundled_segmenter_is_what_the_documented_command_trains():
     category = shipped["category"]
     assert category["net"]["width"] == cfg["category"]["width"]
     assert category["net"]["points"] == cfg["category"]["points"]
+    from cass.segmentation.category_net import CategoryNetConfig
+
+    assert CategoryNetConfig.from_dict(category["net"]).table == cfg["category"]["table"]
     assert category["prob_weight"] == cfg["category"]["prob_weight"]
     assert category["peak_weight"] == cfg["category"]["peak_weight"]
 

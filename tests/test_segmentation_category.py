@@ -14,6 +14,8 @@ from cass.segmentation.category_net import (
     CategoryNetConfig,
     CategoryRescorer,
     category_input,
+    table_channels,
+    table_heights,
 )
 from cass.segmentation.category_samples import CategorySamples, collect_category_samples
 from cass.segmentation.category_train import (
@@ -40,9 +42,59 @@ def test_input_keeps_metric_size_and_centres_on_the_median():
     assert category_input(points[:5], colors[:5], 16, np.random.default_rng(1)).shape == (16, 6)
 
 
-def test_network_shapes_and_gradients():
-    net = CategoryNet(CategoryNetConfig(width=8, points=32, num_classes=6))
-    x = torch.randn(4, 32, 6, requires_grad=True)
+def test_table_channels_hold_the_clipped_height_and_the_plane_flag():
+    rng = np.random.default_rng(0)
+    points = rng.normal([0.0, 0.0, 0.8], 0.02, (50, 3))
+    colors = rng.integers(0, 256, (50, 3), dtype=np.uint8)
+    heights = np.linspace(-0.1, 0.5, 50)  # past both ends of HEIGHT_RANGE_M
+    x = category_input(points, colors, 50, np.random.default_rng(1), heights, table=True)
+    y = category_input(points, colors, 50, np.random.default_rng(1))
+    assert x.shape == (50, 8)
+    np.testing.assert_array_equal(x[:, :6], y)  # the same draw, two more channels
+    h = x[:, 6] / 4.0  # HEIGHT_SCALE
+    assert h.min() == pytest.approx(-0.05) and h.max() == pytest.approx(0.35)
+    assert (x[:, 7] == 1).all()
+    # a drawn point keeps its own height: the channel matches the height of its xyz
+    pick = np.random.default_rng(1).choice(50, 50, replace=False)
+    np.testing.assert_allclose(h, np.clip(heights[pick], -0.05, 0.35), rtol=1e-6)
+    no_table = category_input(points, colors, 50, np.random.default_rng(1), None, table=True)
+    np.testing.assert_array_equal(no_table[:, 6:], 0.0)
+    np.testing.assert_array_equal(table_channels(None, 3), np.zeros((3, 2)))
+
+
+def _table_frame(K, H=120, W=160, plane_depth=1.0, tilt_deg=30.0):
+    """Depth of a tilted plane (the table) with a box standing 0.1 m above it in the middle;
+    returns depth, the box mask and the plane's (normal, offset) facing the camera."""
+    t = np.deg2rad(tilt_deg)
+    normal = np.array([0.0, -np.cos(t), -np.sin(t)])  # up, towards the camera
+    offset = -normal @ np.array([0.0, 0.0, plane_depth])
+    v, u = np.mgrid[0:H, 0:W]
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    depth = -offset / (rays @ normal)
+    box = np.zeros((H, W), bool)
+    box[50:70, 70:90] = True
+    lifted = -(offset - 0.1) / (rays @ normal)  # a plane 0.1 m above the table
+    depth = np.where(box, lifted, depth)
+    return depth, box, normal, offset
+
+
+def test_table_heights_measure_points_above_the_fitted_plane():
+    K = SMALL.K
+    depth, box, normal, offset = _table_frame(K)
+    from cass.geometry.projection import backproject_mask
+
+    points, _ = backproject_mask(depth, K, box)
+    (heights,) = table_heights(depth, K, box[None], [points])
+    np.testing.assert_allclose(heights, 0.1, atol=2e-3)
+    # no table around the mask (all depth missing but the box): no heights
+    bare = np.where(box, depth, 0.0)
+    assert table_heights(bare, K, box[None], [points]) == [None]
+
+
+@pytest.mark.parametrize("table", [False, True])
+def test_network_shapes_and_gradients(table):
+    net = CategoryNet(CategoryNetConfig(width=8, points=32, num_classes=6, table=table))
+    x = torch.randn(4, 32, 8 if table else 6, requires_grad=True)
     out = net(x)
     assert out.shape == (4, 7)
     out.sum().backward()
@@ -78,6 +130,7 @@ def _shapes(n: int, points: int = 64, seed: int = 0) -> CategorySamples:
     return CategorySamples(
         points=xyz.astype(np.float32),
         colors=rng.integers(0, 256, (n, points, 3), dtype=np.uint8),
+        height=np.full((n, points), np.nan, np.float32),
         label=label.astype(np.int64),
         class_probs=np.full((n, 2), 0.5, np.float32),
         peak=np.ones(n, np.float32),
@@ -125,6 +178,20 @@ def test_batches_draw_distinct_points_of_each_sample():
         assert len(np.unique(x[i, :, :3].numpy(), axis=0)) == 32
 
 
+def test_batches_carry_each_drawn_points_height():
+    samples = _shapes(3, points=64)
+    # each point's height is its own z in cm, so a drawn point's channel can be checked
+    samples.height[:2] = (samples.points[:2, :, 2] - 0.8) * 100 * 0.01 + 0.1
+    x, _ = batch_inputs(samples, np.arange(3), 32, np.random.default_rng(0), table=True)
+    plain, _ = batch_inputs(samples, np.arange(3), 32, np.random.default_rng(0))
+    assert x.shape == (3, 32, 8)
+    np.testing.assert_array_equal(x[..., :6], plain)
+    z = x[:2, :, 2].numpy() + np.median(samples.points[:2, :, 2], axis=1, keepdims=True)
+    np.testing.assert_allclose(x[:2, :, 6] / 4.0, np.clip(z - 0.8 + 0.1, -0.05, 0.35), atol=1e-5)
+    assert (x[:2, :, 7] == 1).all()
+    np.testing.assert_array_equal(x[2, :, 6:], 0.0)  # NaN: no table found
+
+
 @pytest.fixture(scope="module")
 def frames(tmp_path_factory):
     root = tmp_path_factory.mktemp("cat_data")
@@ -162,9 +229,15 @@ def test_samples_are_labelled_by_the_ground_truth_they_overlap(frames):
     from cass.segmentation import category_samples
 
     rows = category_samples._frame_samples(seg, frames[0], 0, 32, np.random.default_rng(0))
-    labels = [r[2] for r in rows]
+    labels = [r[3] for r in rows]
     assert labels == [*frames[0].class_ids.tolist(), 0]  # the table patch is no object
     assert all(r[0].shape == (32, 3) and r[1].dtype == np.uint8 for r in rows)
+    # heights above the table fitted around the candidates: the table patch lies on it,
+    # every object reaches above it
+    heights = [r[2] for r in rows]
+    assert all(h.shape == (32,) and not np.isnan(h).any() for h in heights)
+    assert np.abs(heights[-1]).max() < 0.01
+    assert all(np.percentile(h, 90) > 0.03 for h in heights[:-1])
 
     # the whole split: every frame's candidates, with the 2D probabilities and frame index
     class PerFrame(GtCandidates):
@@ -177,10 +250,18 @@ def test_samples_are_labelled_by_the_ground_truth_they_overlap(frames):
     assert s.label.tolist() == [*frames[0].class_ids, 0, *frames[1].class_ids, 0]
     assert s.frame.tolist() == [0] * (n[0] + 1) + [1] * (n[1] + 1)
     assert s.points.shape == (sum(n) + 2, 16, 3) and s.class_probs.shape == (sum(n) + 2, 6)
+    assert s.height.shape == (sum(n) + 2, 16)
     np.testing.assert_allclose(s.class_probs.sum(1), 1.0, rtol=1e-5)
 
 
-def test_segmenter_with_a_category_network_names_from_depth(frames, tmp_path):
+def test_a_category_network_of_an_older_file_reads_no_table():
+    old = CategoryNetConfig(width=8, points=16).to_dict()
+    del old["table"]  # written before the table channels existed
+    assert CategoryNetConfig.from_dict(old).table is False
+
+
+@pytest.mark.parametrize("table", [False, True])
+def test_segmenter_with_a_category_network_names_from_depth(frames, tmp_path, table):
     from cass.segmentation.export import export_segmenter
     from cass.segmentation.inputs import InputConfig
     from cass.segmentation.postprocess import PostConfig
@@ -189,7 +270,8 @@ def test_segmenter_with_a_category_network_names_from_depth(frames, tmp_path):
     net = SegNet(NetConfig(widths=(4, 8, 8, 8, 8), decoder=(8, 8, 8, 8), head=8))
     with torch.no_grad():  # a heatmap with peaks everywhere: plenty of candidates
         net.center[-1].bias.fill_(1.0)
-    cat = CategoryRescorer(CategoryNet(CategoryNetConfig(width=8, points=16)), 0.5, 0.0)
+    config = CategoryNetConfig(width=8, points=16, table=table)
+    cat = CategoryRescorer(CategoryNet(config), 0.5, 0.0)
     payload = {
         "model": net.state_dict(),
         "net": net.cfg.to_dict(),
@@ -202,6 +284,7 @@ def test_segmenter_with_a_category_network_names_from_depth(frames, tmp_path):
     export_segmenter(tmp_path / "segmenter.pt", payload)
     seg = BuiltinSegmenter.from_checkpoint(tmp_path / "segmenter.pt")
     assert seg.category is not None and seg.category.prob_weight == 0.5
+    assert seg.category.net.config.table is table
     rec = frames[0]
     with_depth = seg(rec.color, rec.depth, K=rec.intrinsics.K, score_threshold=0.0)
     without = seg(rec.color, rec.depth, score_threshold=0.0)  # no K: the 2D network's classes

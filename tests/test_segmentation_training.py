@@ -126,6 +126,7 @@ def test_a_new_category_stage_reuses_the_finished_2d_network(
         return CategorySamples(
             points=rng.normal(0, 0.05, (8, n_points, 3)).astype(np.float32),
             colors=rng.integers(0, 256, (8, n_points, 3), dtype=np.uint8),
+            height=rng.uniform(0.0, 0.2, (8, n_points)).astype(np.float32),
             label=np.arange(8) % 7,
             class_probs=np.full((8, 6), 1 / 6, np.float32),
             peak=np.ones(8, np.float32),

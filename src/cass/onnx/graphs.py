@@ -112,7 +112,8 @@ def segmenter_graph(net, height: int, width: int) -> Graph:
 def category_graph(net) -> Graph:
     """The segmenter's :class:`~cass.segmentation.category_net.CategoryNet`; the batch
     (detections) is dynamic."""
-    x = torch.randn(3, net.config.points, 6, generator=torch.Generator().manual_seed(0)) * 0.1
+    shape = (3, net.config.points, net.config.in_channels)
+    x = torch.randn(*shape, generator=torch.Generator().manual_seed(0)) * 0.1
     return Graph(
         "category",
         net,

@@ -11,6 +11,13 @@ fragment of an object) and the C categories.
 A PointNet (shared 1x1 convolutions, max- and mean-pooled) reads the points; an MLP reads
 the pooled feature and the points' spread (their standard deviation along the camera
 axes).
+
+With ``table`` (``category.table`` of ``cass train-segmenter``), each point also carries its height
+above the supporting table, a plane fitted to the depth around all the frame's candidates
+(:func:`cass.inference.table.fit_table_plane`), and whether a plane was found. A bottle
+whose lower half is hidden behind another object still reaches higher above the table than
+a can: measured on val, the share of objects named right went up and mixed bottles, cans
+and mugs fell (docs/results.md, The builtin segmenter).
 """
 
 from __future__ import annotations
@@ -25,9 +32,20 @@ from torch import nn
 from cass.errors import InputError
 from cass.geometry.projection import backproject_mask
 
-__all__ = ["CategoryNetConfig", "CategoryNet", "category_input", "mask_points", "MIN_POINTS"]
+__all__ = [
+    "CategoryNetConfig",
+    "CategoryNet",
+    "category_input",
+    "table_heights",
+    "table_channels",
+    "mask_points",
+    "MIN_POINTS",
+    "HEIGHT_RANGE_M",
+]
 
 MIN_POINTS = 20  # a detection with fewer depth points keeps the 2D network's category
+HEIGHT_RANGE_M = (-0.05, 0.35)  # heights above the table are clipped to this range
+HEIGHT_SCALE = 4.0  # and multiplied by this, to about the range of the other channels
 
 
 @dataclass(frozen=True)
@@ -38,11 +56,19 @@ class CategoryNetConfig:
         width: channels of the PointNet's second layer (the third has twice as many).
         points: depth points read per detection.
         num_classes: the categories C (the output has ``1 + C`` logits).
+        table: each point also has its height above the table and a plane-found flag
+            (2 more input channels; module doc).
     """
 
     width: int = 64
     points: int = 256
     num_classes: int = 6
+    table: bool = False
+
+    @property
+    def in_channels(self) -> int:
+        """Channels per point: xyz, RGB, and with ``table`` height and plane flag."""
+        return 8 if self.table else 6
 
     def __post_init__(self) -> None:
         for name in ("width", "points", "num_classes"):
@@ -61,13 +87,13 @@ class CategoryNetConfig:
 
 
 class CategoryNet(nn.Module):
-    """``(B, N, 6)`` points from :func:`category_input` -> ``(B, 1 + C)`` logits."""
+    """``(B, N, in_channels)`` points from :func:`category_input` -> ``(B, 1 + C)`` logits."""
 
     def __init__(self, config: CategoryNetConfig | None = None):
         super().__init__()
         self.config = config or CategoryNetConfig()
         w = self.config.width
-        layers, c_in = [], 6
+        layers, c_in = [], self.config.in_channels
         for c_out in (32, w, 2 * w):
             layers += [nn.Conv1d(c_in, c_out, 1), nn.BatchNorm1d(c_out), nn.ReLU()]
             c_in = c_out
@@ -86,7 +112,12 @@ class CategoryNet(nn.Module):
 
 
 def category_input(
-    points: np.ndarray, colors: np.ndarray, n: int, rng: np.random.Generator
+    points: np.ndarray,
+    colors: np.ndarray,
+    n: int,
+    rng: np.random.Generator,
+    heights: np.ndarray | None = None,
+    table: bool = False,
 ) -> np.ndarray:
     """One detection's network input.
 
@@ -95,14 +126,45 @@ def category_input(
         colors: ``(P, 3)`` uint8 RGB of those points.
         n: points to draw (with replacement when P < n).
         rng: the draw.
+        heights: ``(P,)`` the points' heights above the table, metres (with ``table``;
+            None: no table was found).
+        table: add the table channels.
 
     Returns:
-        ``(n, 6)`` float32: xyz minus their median (metres), RGB / 255 - 0.5.
+        ``(n, 6)`` float32: xyz minus their median (metres), RGB / 255 - 0.5; with
+        ``table`` ``(n, 8)``, then the height clipped to :data:`HEIGHT_RANGE_M` times
+        ``HEIGHT_SCALE`` and 1 (0 and 0 without a table).
     """
     pick = rng.choice(len(points), n, replace=len(points) < n)
     xyz = points[pick] - np.median(points, axis=0)
     rgb = colors[pick].astype(np.float32) / 255.0 - 0.5
-    return np.concatenate([xyz, rgb], 1).astype(np.float32)
+    channels = [xyz, rgb]
+    if table:
+        channels.append(table_channels(None if heights is None else heights[pick], n))
+    return np.concatenate(channels, 1).astype(np.float32)
+
+
+def table_channels(heights: np.ndarray | None, n: int) -> np.ndarray:
+    """``(..., n, 2)`` float32 table channels of points with heights ``(..., n)`` metres
+    (NaN or None: no table): the clipped, scaled height and the plane flag, both 0 without
+    a table."""
+    if heights is None:
+        return np.zeros((n, 2), np.float32)
+    found = ~np.isnan(heights)
+    h = np.clip(np.where(found, heights, 0.0), *HEIGHT_RANGE_M) * HEIGHT_SCALE
+    return np.stack([h * found, found], -1).astype(np.float32)
+
+
+def table_heights(
+    depth: np.ndarray, K: np.ndarray, masks: np.ndarray, points: list[np.ndarray]
+) -> list[np.ndarray | None]:
+    """Each detection's point heights above the table fitted around all ``masks (M, H, W)``
+    (:func:`cass.inference.table.fit_table_plane`): a list of ``(P_j,)`` float64 for
+    ``points`` ``[(P_j, 3)]``, or of None when no plane holds."""
+    from cass.inference.table import fit_table_plane
+
+    plane = fit_table_plane(depth, K, list(masks)) if len(masks) else None
+    return [None if plane is None else plane.height(p) for p in points]
 
 
 def mask_points(
@@ -162,7 +224,8 @@ class CategoryRescorer:
 
     @torch.inference_mode()
     def probabilities(self, inputs: np.ndarray) -> np.ndarray:
-        """``(B, N, 6)`` inputs of :func:`category_input` -> ``(B, 1 + C)`` probabilities."""
+        """``(B, N, in_channels)`` inputs of :func:`category_input` -> ``(B, 1 + C)``
+        probabilities."""
         x = torch.from_numpy(inputs).to(self.device)
         return torch.softmax(self.forward(x).float(), 1).cpu().numpy().astype(np.float64)
 
@@ -181,12 +244,15 @@ class CategoryRescorer:
         (:class:`~cass.segmentation.postprocess.Instances`) with masks ``(M, H, W)``."""
         probs, scores = inst.class_probs.copy(), inst.scores.copy()
         rng = np.random.default_rng(self.seed)
-        rows, inputs = [], []
-        for j, mask in enumerate(masks):
-            points, colors = mask_points(depth, rgb, K, mask)
-            if len(points) >= MIN_POINTS:
-                rows.append(j)
-                inputs.append(category_input(points, colors, self.net.config.points, rng))
+        config = self.net.config
+        seen = [mask_points(depth, rgb, K, mask) for mask in masks]
+        rows = [j for j, (points, _) in enumerate(seen) if len(points) >= MIN_POINTS]
+        heights = [None] * len(seen)
+        if config.table and rows:
+            heights = table_heights(depth, K, masks, [points for points, _ in seen])
+        inputs = [
+            category_input(*seen[j], config.points, rng, heights[j], config.table) for j in rows
+        ]
         if rows:
             p = self.probabilities(np.stack(inputs))
             probs[rows], scores[rows] = self.combine(p, inst.class_probs[rows], inst.peaks[rows])

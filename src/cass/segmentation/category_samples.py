@@ -2,7 +2,9 @@
 
 Every candidate the 2D network finds on a frame (:meth:`BuiltinSegmenter.candidates`, no
 score threshold) becomes a sample: its mask's depth points and colours, the 2D network's
-category probabilities, and a label, the class of the ground truth it overlaps with mask
+category probabilities, the points' heights above the table fitted around all the frame's
+candidates (as inference fits it: :func:`~cass.segmentation.category_net.table_heights`),
+and a label, the class of the ground truth it overlaps with mask
 IoU >= :data:`MATCH_IOU`, or 0 (a distractor, a piece of the table, a fragment or a
 duplicate of an object). So the network learns on the masks it will be given, mistakes
 included.
@@ -23,14 +25,14 @@ from cass.atomic import atomic_write
 from cass.datasets.instance_index import default_cache_root, require_frames, split_fingerprint
 from cass.datasets.reader import NocsDataset
 from cass.errors import InputError
-from cass.segmentation.category_net import MIN_POINTS, mask_points
+from cass.segmentation.category_net import MIN_POINTS, mask_points, table_heights
 from cass.segmentation.metrics import mask_ious
 
 __all__ = ["CategorySamples", "collect_category_samples", "load_category_samples", "MATCH_IOU"]
 
 MATCH_IOU = 0.5
 _READS = ("mask", "depth", "meta", "color")
-_VERSION = 1
+_VERSION = 2
 
 
 @dataclass
@@ -40,6 +42,7 @@ class CategorySamples:
     Attributes:
         points: ``(S, P, 3)`` float32 camera frame, metres.
         colors: ``(S, P, 3)`` uint8 RGB.
+        height: ``(S, P)`` float32 heights above the table, metres (NaN: no table found).
         label: ``(S,)`` int64: 0 (no object of a known category) or the class id 1..C.
         class_probs: ``(S, C)`` float32 the 2D network's category probabilities.
         peak: ``(S,)`` float32 the 2D network's centre peak.
@@ -48,6 +51,7 @@ class CategorySamples:
 
     points: np.ndarray
     colors: np.ndarray
+    height: np.ndarray
     label: np.ndarray
     class_probs: np.ndarray
     peak: np.ndarray
@@ -63,11 +67,14 @@ def _frame_samples(segmenter, record, index: int, n_points: int, rng) -> list[tu
         return []
     gt = np.array([record.mask == i for i in record.instance_ids], bool)
     ious = mask_ious(masks, gt.reshape(len(gt), *masks.shape[1:]))
+    seen = [mask_points(record.depth, record.color, record.intrinsics.K, m) for m in masks]
+    heights = table_heights(record.depth, record.intrinsics.K, masks, [p for p, _ in seen])
     rows = []
-    for j, mask in enumerate(masks):
-        points, colors = mask_points(record.depth, record.color, record.intrinsics.K, mask)
+    for j, ((points, colors), height) in enumerate(zip(seen, heights, strict=True)):
         if len(points) < MIN_POINTS:
             continue
+        if height is None:
+            height = np.full(len(points), np.nan)
         label = 0
         if ious.shape[1] and ious[j].max() >= MATCH_IOU:
             label = int(record.class_ids[int(ious[j].argmax())])
@@ -76,6 +83,7 @@ def _frame_samples(segmenter, record, index: int, n_points: int, rng) -> list[tu
             (
                 points[pick].astype(np.float32),
                 colors[pick],
+                height[pick].astype(np.float32),
                 label,
                 inst.class_probs[j].astype(np.float32),
                 float(inst.peaks[j]),
@@ -99,7 +107,7 @@ def collect_category_samples(
     if not rows:
         raise InputError(f"split {ds.split!r} of {ds.root}: the 2D network found no objects")
     columns = list(zip(*rows, strict=True))
-    types = (np.float32, np.uint8, np.int64, np.float32, np.float32, np.int64)
+    types = (np.float32, np.uint8, np.float32, np.int64, np.float32, np.float32, np.int64)
     names = [f.name for f in fields(CategorySamples)]
     return CategorySamples(
         **{n: np.asarray(np.stack(c), t) for n, c, t in zip(names, columns, types, strict=True)}

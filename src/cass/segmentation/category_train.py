@@ -20,7 +20,12 @@ import numpy as np
 import torch
 
 from cass.errors import InputError
-from cass.segmentation.category_net import CategoryNet, CategoryNetConfig, CategoryRescorer
+from cass.segmentation.category_net import (
+    CategoryNet,
+    CategoryNetConfig,
+    CategoryRescorer,
+    table_channels,
+)
 from cass.segmentation.category_samples import CategorySamples
 
 __all__ = ["CategoryConfig", "CategoryBatches", "train_category", "category_accuracy"]
@@ -32,7 +37,8 @@ class CategoryConfig:
 
     Attributes:
         enabled: train the stage (false: the segmenter names objects by the 2D network).
-        width, points: the network (:class:`~cass.segmentation.category_net.CategoryNetConfig`).
+        width, points, table: the network
+            (:class:`~cass.segmentation.category_net.CategoryNetConfig`).
         sample_points: depth points stored per detection in the sample cache.
         iterations, batch_size, lr, weight_decay: Adam's schedule; the rate falls x0.1 from
             iteration ``decay_at``.
@@ -44,6 +50,7 @@ class CategoryConfig:
     enabled: bool = True
     width: int = 64
     points: int = 256
+    table: bool = False
     sample_points: int = 512
     iterations: int = 2000
     batch_size: int = 64
@@ -57,7 +64,7 @@ class CategoryConfig:
     log_every: int = 50
 
     def __post_init__(self) -> None:
-        CategoryNetConfig(self.width, self.points)  # checks the sizes
+        CategoryNetConfig(self.width, self.points, table=self.table)  # checks the sizes
         for name in ("iterations", "batch_size", "sample_points", "lr", "checkpoint_every"):
             if not getattr(self, name) > 0:
                 raise InputError(f"category.{name}={getattr(self, name)}: expected > 0")
@@ -74,7 +81,8 @@ class CategoryConfig:
 
 
 class CategoryBatches:
-    """Seeded, resumable batches of samples: ``(B, points, 6)`` inputs and ``(B,)`` labels.
+    """Seeded, resumable batches of samples: ``(B, points, 6 or 8)`` inputs and ``(B,)``
+    labels.
 
     Each epoch visits every sample once in a permutation of ``(seed, epoch)``; a batch's
     point draws and colour jitter come from ``(seed, epoch, position)``.
@@ -106,14 +114,20 @@ class CategoryBatches:
         idx = order[self.position : self.position + b]
         rng = np.random.default_rng((self.seed, self.epoch, self.position))
         self.position += b
-        return batch_inputs(self.samples, idx, self.cfg.points, rng, self.cfg.color_jitter)
+        cfg = self.cfg
+        return batch_inputs(self.samples, idx, cfg.points, rng, cfg.color_jitter, cfg.table)
 
 
 def batch_inputs(
-    samples: CategorySamples, idx: np.ndarray, n: int, rng, color_jitter: float = 0.0
+    samples: CategorySamples,
+    idx: np.ndarray,
+    n: int,
+    rng,
+    color_jitter: float = 0.0,
+    table: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(B, n, 6)`` float32 inputs (as :func:`category_input` makes them) of samples ``idx``
-    and their ``(B,)`` int64 labels."""
+    """``(B, n, 6)`` float32 inputs (as :func:`category_input` makes them; ``(B, n, 8)``
+    with ``table``) of samples ``idx`` and their ``(B,)`` int64 labels."""
     P = samples.points.shape[1]
     pick = np.argsort(rng.random((len(idx), P)), axis=1)[:, :n]
     xyz = np.take_along_axis(samples.points[idx], pick[..., None], 1)
@@ -121,7 +135,10 @@ def batch_inputs(
     rgb = np.take_along_axis(samples.colors[idx], pick[..., None], 1).astype(np.float32) / 255
     if color_jitter:
         rgb = np.clip(rgb * rng.uniform(1 - color_jitter, 1 + color_jitter, (len(idx), 1, 1)), 0, 1)
-    x = np.concatenate([xyz, rgb - 0.5], 2).astype(np.float32)
+    channels = [xyz, rgb - 0.5]
+    if table:
+        channels.append(table_channels(np.take_along_axis(samples.height[idx], pick, 1), n))
+    x = np.concatenate(channels, 2).astype(np.float32)
     return torch.from_numpy(x), torch.from_numpy(samples.label[idx])
 
 
@@ -155,7 +172,7 @@ def train_category(
 
     torch.manual_seed(seed)
     classes = samples.class_probs.shape[1]
-    net = CategoryNet(CategoryNetConfig(cfg.width, cfg.points, classes)).to(device)
+    net = CategoryNet(CategoryNetConfig(cfg.width, cfg.points, classes, cfg.table)).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(cfg.decay_at, 1), gamma=0.1)
     if cfg.decay_at == 0:
@@ -202,7 +219,8 @@ def category_accuracy(rescorer: CategoryRescorer, samples: CategorySamples) -> d
         "rejected": share of non-objects scored below 0.3}``.
     """
     rng = np.random.default_rng(0)
-    x, y = batch_inputs(samples, np.arange(len(samples)), rescorer.net.config.points, rng)
+    config = rescorer.net.config
+    x, y = batch_inputs(samples, np.arange(len(samples)), config.points, rng, table=config.table)
     p = np.concatenate([rescorer.probabilities(c.numpy()) for c in torch.split(x, 256)])
     probs, scores = rescorer.combine(p, samples.class_probs.astype(np.float64), samples.peak)
     y = y.numpy()
