@@ -12,12 +12,12 @@ A PointNet (shared 1x1 convolutions, max- and mean-pooled) reads the points; an 
 the pooled feature and the points' spread (their standard deviation along the camera
 axes).
 
-With ``table`` (``category.table`` of ``cass train-segmenter``), each point also carries its height
-above the supporting table, a plane fitted to the depth around all the frame's candidates
-(:func:`cass.inference.table.fit_table_plane`), and whether a plane was found. A bottle
-whose lower half is hidden behind another object still reaches higher above the table than
-a can: measured on val, the share of objects named right went up and mixed bottles, cans
-and mugs fell (docs/results.md, The builtin segmenter).
+With ``table`` (``category.table`` of ``cass train-segmenter``; off by default), each point
+also carries its height above the supporting table, a plane fitted to the depth around all
+the frame's candidates (:func:`cass.inference.table.fit_table_plane`), and whether a plane
+was found. A bottle whose lower half is hidden behind another object still reaches higher
+above the table than a can: measured on val, more objects were named right, for about 9 ms
+more per frame (docs/results.md, Design choices).
 """
 
 from __future__ import annotations
