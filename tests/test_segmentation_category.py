@@ -180,14 +180,14 @@ def test_batches_draw_distinct_points_of_each_sample():
 
 def test_batches_carry_each_drawn_points_height():
     samples = _shapes(3, points=64)
-    # each point's height is its own z in cm, so a drawn point's channel can be checked
-    samples.height[:2] = (samples.points[:2, :, 2] - 0.8) * 100 * 0.01 + 0.1
+    # each point's height is its own z minus 0.7 m, so a drawn point's channel can be checked
+    samples.height[:2] = samples.points[:2, :, 2] - 0.7
     x, _ = batch_inputs(samples, np.arange(3), 32, np.random.default_rng(0), table=True)
     plain, _ = batch_inputs(samples, np.arange(3), 32, np.random.default_rng(0))
     assert x.shape == (3, 32, 8)
     np.testing.assert_array_equal(x[..., :6], plain)
     z = x[:2, :, 2].numpy() + np.median(samples.points[:2, :, 2], axis=1, keepdims=True)
-    np.testing.assert_allclose(x[:2, :, 6] / 4.0, np.clip(z - 0.8 + 0.1, -0.05, 0.35), atol=1e-5)
+    np.testing.assert_allclose(x[:2, :, 6] / 4.0, np.clip(z - 0.7, -0.05, 0.35), atol=1e-5)
     assert (x[:2, :, 7] == 1).all()
     np.testing.assert_array_equal(x[2, :, 6:], 0.0)  # NaN: no table found
 
