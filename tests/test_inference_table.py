@@ -60,6 +60,24 @@ def test_ransac_plane_recovers_a_known_plane_among_outliers():
         ransac_plane(np.zeros((2, 3)))
 
 
+def test_ransac_plane_scoring_on_a_subset_picks_what_scoring_on_all_points_picks():
+    """A table holding 55% of 4,000 points against a wall holding 35%: scoring each triple
+    on 500 points and re-scoring the 8 best on all (the default) finds the plane that
+    scoring every triple on every point finds."""
+    rng = np.random.default_rng(1)
+    table = np.c_[rng.uniform(-0.5, 0.5, 2200), np.full(2200, 0.3), rng.uniform(0.6, 1.4, 2200)]
+    wall = np.c_[rng.uniform(-0.5, 0.5, 1400), rng.uniform(-0.4, 0.3, 1400), np.full(1400, 1.5)]
+    clutter = rng.uniform([-0.5, -0.4, 0.6], [0.5, 0.3, 1.4], (400, 3))
+    points = np.concatenate([table, wall, clutter])
+    points += rng.normal(0, 0.002, points.shape)
+    for seed in range(5):
+        n_all, d_all, in_all = ransac_plane(points, seed=seed, score_points=len(points))
+        n, d, inliers = ransac_plane(points, seed=seed)
+        assert _angle(n, [0, -1.0, 0]) < 0.5 and abs(d - 0.3) < 0.002
+        assert _angle(n, n_all) < 0.05 and abs(d - d_all) < 5e-4
+        assert inliers[:2200].mean() > 0.99 and inliers[2200:3600].mean() < 0.05
+
+
 def test_smallest_turn_hand_cases():
     for a, b in [
         ([1.0, 0, 0], [0, 1.0, 0]),
@@ -140,6 +158,10 @@ def test_fit_table_plane_finds_the_table_around_the_masks_or_nothing():
     noise = np.random.default_rng(0).uniform(0.5, 2.0, depth.shape).astype(np.float32)
     assert fit_table_plane(noise, SMALL.K, [mask]) is None  # no plane holds half the ring
     assert fit_table_plane(depth, SMALL.K, []) is None
+    holes = depth.copy()
+    holes[::3, ::3] = np.nan  # non-finite depth around the masks is left out, not fitted
+    plane = fit_table_plane(holes, SMALL.K, [mask])
+    assert plane is not None and _angle(plane.normal, normal) < 0.1
 
 
 def test_rendered_frames_table_normal_is_the_objects_up_axis(tmp_path):

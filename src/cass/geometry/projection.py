@@ -19,6 +19,7 @@ __all__ = [
     "project",
     "backproject",
     "backproject_mask",
+    "backproject_pixels",
 ]
 
 
@@ -88,10 +89,18 @@ def backproject(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None
     if mask is not None:
         valid &= mask
     rows, cols = np.nonzero(valid)
-    z = depth[rows, cols]
+    return backproject_pixels(depth, K, rows, cols), np.stack([rows, cols], -1)
+
+
+def backproject_pixels(
+    depth: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: np.ndarray
+) -> np.ndarray:
+    """The camera-frame points ``(N, 3)`` float64 of the pixels ``(rows[i], cols[i])``,
+    ``(N,)`` each, whose depths (metres) are taken as valid."""
+    z = np.asarray(depth[rows, cols], dtype=np.float64)
     x = (cols - K[0, 2]) * z / K[0, 0]
     y = (rows - K[1, 2]) * z / K[1, 1]
-    return np.stack([x, y, z], -1), np.stack([rows, cols], -1)
+    return np.stack([x, y, z], -1)
 
 
 def backproject_mask(depth: np.ndarray, K: np.ndarray, mask: np.ndarray):
@@ -112,8 +121,5 @@ def backproject_mask(depth: np.ndarray, K: np.ndarray, mask: np.ndarray):
     box = np.asarray(depth[y0:y1, x0:x1], dtype=np.float64)
     valid = np.isfinite(box) & (box > 0) & mask[y0:y1, x0:x1]
     r, c = np.nonzero(valid)
-    z = box[r, c]
     r, c = r + y0, c + x0
-    x = (c - K[0, 2]) * z / K[0, 0]
-    y = (r - K[1, 2]) * z / K[1, 1]
-    return np.stack([x, y, z], -1), np.stack([r, c], -1)
+    return backproject_pixels(depth, K, r, c), np.stack([r, c], -1)

@@ -61,8 +61,9 @@ __all__ = [
 # 8: shape="auto" fits cameras' and laptops' codes and poses to their depth, shape_fit;
 # 9: ends="auto" asks the end network which end lying bottles, cans and mugs lie on;
 # 10: the builtin segmenter names and scores objects with its category network;
-# 11: the shape fit takes 20 steps of 128 template points).
-PIPELINE_REVISION = 11
+# 11: the shape fit takes 20 steps of 128 template points;
+# 12: the table's RANSAC scores its planes on a subset of the ring's points first).
+PIPELINE_REVISION = 12
 
 REFINE_MODES = ("none", "icp", "icp-scale")
 REFINE_HELP = (

@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from cass.geometry.projection import backproject
+from cass.geometry.projection import backproject_pixels
 from cass.geometry.rest_pose import LYING_TILT_DEG
 from cass.geometry.rotations import HALF_TURN_X, axis_angle_to_matrix
 from cass.inference.icp import refine_pose
@@ -81,17 +81,36 @@ class TablePlane:
         return np.asarray(points, np.float64) @ self.normal + self.offset
 
 
+def _count_within(P: np.ndarray, normals: np.ndarray, offsets: np.ndarray, threshold: float):
+    """``(K,)`` how many of the points ``P (N, 3)`` lie within ``threshold`` of each plane
+    ``normals (K, 3) . p + offsets (K,) = 0``."""
+    d = P @ normals.T.astype(P.dtype) + offsets.astype(P.dtype)
+    return (np.abs(d) < threshold).sum(0)
+
+
 def ransac_plane(
-    points: np.ndarray, threshold: float = 0.01, iterations: int = 200, seed: int = 0
+    points: np.ndarray,
+    threshold: float = 0.01,
+    iterations: int = 200,
+    seed: int = 0,
+    score_points: int = 500,
+    finalists: int = 8,
 ) -> tuple[np.ndarray, float, np.ndarray]:
     """The plane through most of ``points``: RANSAC on point triples, then a least-squares
     refit to the inliers.
+
+    Each triple's plane is scored on a random ``score_points`` of the points; the
+    ``finalists`` best are scored again on all of them, and the best of those is refitted.
+    Scoring every triple on every point costs ``iterations x N`` distances for the same
+    plane in all but the rarest frames (docs/results.md, Design choices).
 
     Args:
         points: ``(N, 3)``, N >= 3.
         threshold: inlier distance, metres.
         iterations: random triples tried.
-        seed: seeds the triples.
+        seed: seeds the triples and the scoring subset.
+        score_points: points each triple is first scored on (all when N is smaller).
+        finalists: triples scored again on all points.
 
     Returns:
         ``(normal (3,), offset, inliers (N,) bool)`` with ``normal . p + offset = 0`` on the
@@ -107,10 +126,14 @@ def ransac_plane(
     ok = length > 1e-12
     if not ok.any():
         raise ValueError("points: all triples are collinear; no plane")
-    normals, a = normals[ok] / length[ok, None], a[ok]
-    counts = (np.abs(P @ normals.T - (a * normals).sum(1)) < threshold).sum(0)
-    k = int(np.argmax(counts))
-    inliers = np.abs((P - a[k]) @ normals[k]) < threshold
+    normals, offsets = normals[ok] / length[ok, None], -(a[ok] * normals[ok]).sum(1) / length[ok]
+    S = P if len(P) <= score_points else P[rng.choice(len(P), score_points, replace=False)]
+    # counting inliers needs no float64: float32 distances halve the time
+    counts = _count_within(S.astype(np.float32), normals, offsets, threshold)
+    top = np.argsort(-counts, kind="stable")[:finalists]
+    counts = _count_within(P.astype(np.float32), normals[top], offsets[top], threshold)
+    k = int(top[np.argmax(counts)])
+    inliers = np.abs(P @ normals[k] + offsets[k]) < threshold
     centre = P[inliers].mean(0)
     normal = np.linalg.svd(P[inliers] - centre, full_matrices=False)[2][-1]
     offset = -float(normal @ centre)
@@ -126,6 +149,7 @@ def fit_table_plane(
     masks: list[np.ndarray],
     seed: int = 0,
     max_points: int = 4000,
+    score_points: int = 500,
 ) -> TablePlane | None:
     """The table under the detections, or ``None`` when no plane holds at least
     :data:`MIN_INLIER_FRACTION` of the depth points in a ring around their masks.
@@ -136,20 +160,31 @@ def fit_table_plane(
         masks: the detections' ``(H, W)`` bool masks.
         seed: seeds the point subset and RANSAC.
         max_points: RANSAC runs on at most this many of the ring's points.
+        score_points: of which each triple is first scored on this many
+            (:func:`ransac_plane`).
     """
     if not masks:
         return None
     union = np.logical_or.reduce([np.asarray(m, bool) for m in masks])
-    r = max(3, int(RING_FRACTION * np.sqrt(union.sum() / len(masks))))
-    grown = cv2.dilate(union.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8))
-    ring = grown.astype(bool) & ~union & (depth > 0)
-    if ring.sum() < 100:
+    rows, cols = np.flatnonzero(union.any(1)), np.flatnonzero(union.any(0))
+    if rows.size == 0:
         return None
-    points, _ = backproject(depth, K, ring)
+    r = max(3, int(RING_FRACTION * np.sqrt(union.sum() / len(masks))))
+    # the ring lies within r pixels of the masks' box: work in that crop of the frame
+    y0, x0 = max(rows[0] - r, 0), max(cols[0] - r, 0)
+    union = union[y0 : rows[-1] + r + 1, x0 : cols[-1] + r + 1]
+    crop = np.asarray(depth)[y0 : y0 + union.shape[0], x0 : x0 + union.shape[1]]
+    grown = cv2.dilate(union.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    ring = grown.astype(bool) & ~union & np.isfinite(crop) & (crop > 0)
+    pixels = np.flatnonzero(ring)
+    if len(pixels) < 100:
+        return None
     rng = np.random.default_rng(seed)
-    if len(points) > max_points:
-        points = points[rng.choice(len(points), max_points, replace=False)]
-    normal, offset, inliers = ransac_plane(points, seed=seed)
+    if len(pixels) > max_points:  # back-project only the pixels RANSAC will see
+        pixels = pixels[rng.choice(len(pixels), max_points, replace=False)]
+    pr, pc = np.unravel_index(pixels, ring.shape)
+    points = backproject_pixels(depth, K, pr + y0, pc + x0)
+    normal, offset, inliers = ransac_plane(points, seed=seed, score_points=score_points)
     if inliers.mean() < MIN_INLIER_FRACTION:
         return None
     return TablePlane(normal, offset, float(inliers.mean()))
