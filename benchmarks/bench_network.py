@@ -5,9 +5,9 @@ against the models code of another git revision, timed in one process.
         [--objects 5] [--reps 30] [--threads 1]
 
 Test-split frames are generated with at least ``--objects`` objects; the estimator's
-batch of each (ground-truth masks, the first ``--objects`` objects) is captured at
-``net.predict``. With ``--baseline`` a second copy of the network runs the
-``src/cass/models/`` files of that revision (each of its modules takes the baseline's
+batch of each (ground-truth masks, the first ``--objects`` objects) is captured where it
+enters the network (``Estimator.forward_votes``). With ``--baseline`` a second copy of the
+X
 class of the same name: the same weights, the old computation). Every repetition times
 each variant once on every frame batch (all objects batched) and on every object alone
 (batch 1), alternating which variant goes first, so that a machine whose load changes
@@ -44,13 +44,13 @@ MODELS = "src/cass/models"
 def estimator_batches(est: Estimator, frames: int, objects: int) -> list[dict]:
     """The batches ``est`` gives ``net.predict`` on ``frames`` generated test frames."""
     batches: list[dict] = []
-    predict = est.net.predict
+    forward = est.forward_votes
 
-    def capture(batch):
+    def capture(batch, votes=None):
         batches.append({k: v.clone() for k, v in batch.items()})
-        return predict(batch)
+        return forward(batch, votes)
 
-    est.net.predict = capture
+    est.forward_votes = capture
     try:
         with tempfile.TemporaryDirectory() as tmp:
             cfg = GenerateConfig(out=tmp, split="test", frames=4 * frames, seed=7)
@@ -63,7 +63,7 @@ def estimator_batches(est: Estimator, frames: int, objects: int) -> list[dict]:
                     img = (rec.color, rec.depth, rec.intrinsics.K)
                     est.predict(*img, detections=gt(rec)[:objects], pipeline=Pipeline.network())
     finally:
-        del est.net.predict
+        est.forward_votes = forward
     if not batches:
         raise SystemExit(f"no generated frame has {objects} objects")
     return batches
