@@ -11,11 +11,12 @@ and the NOCS-map baseline. A row whose ``model.pt`` exists is done; one with a
 process, its log in ``RUNS/<row>/train.log``; its training time is read from the run's own
 ``scalars.csv`` (:func:`train_seconds`), so a run stopped and resumed is counted whole.
 
-Then every trained row is scored on ``--split`` with ground-truth masks under
-``Pipeline.paper()`` (the network as the paper scores it) and ``Pipeline()`` (our default
-steps after the network), each in ``RUNS/<row>/score_<pipeline>/`` (results pickles,
-resumable; redone when the model changed), and ``RUNS/table.md`` / ``table.json`` get all
-eight NOCS APs and the Chamfer distance of every row and pipeline. ``--set`` overrides go
+Then every trained row is scored on ``--split`` (:data:`SCORINGS`): with ground-truth masks
+under ``Pipeline.paper()`` (the network as the paper scores it) and ``Pipeline()`` (our
+default steps after the network), and with the builtin segmenter under ``Pipeline()`` (what
+a user gets), each in ``RUNS/<row>/score_<name>/`` (results pickles, resumable; redone when
+the model changed), and ``RUNS/table.md`` / ``table.json`` get all eight NOCS APs and the
+Chamfer distance of every row and scoring. ``--set`` overrides go
 to every row (e.g. a smoke test with a few iterations).
 """
 
@@ -43,7 +44,12 @@ ROWS: dict[str, tuple[str, list[str]]] = {
     "nocs": ("NOCS map (baseline)", ["model.method=nocs"]),
 }
 METRICS = ("IoU25", "IoU50", "IoU75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
-PIPELINES = ("paper", "default")
+#: scoring name -> (its label in the tables, segmenter, pipeline: "paper" or "default")
+SCORINGS: dict[str, tuple[str, str, str]] = {
+    "paper": ("GT masks, paper protocol", "gt", "paper"),
+    "default": ("GT masks, default", "gt", "default"),
+    "builtin": ("builtin segmenter, default", "builtin", "default"),
+}
 
 
 def train_command(config: str, data: str, out: Path, row: str, extra: list[str]) -> list[str]:
@@ -100,10 +106,10 @@ def _digest(path: Path) -> str:
 
 
 def score_row(out: Path, data: str, split: str, limit: int | None, device: str) -> dict:
-    """Score ``out/model.pt`` with ground-truth masks under both pipelines.
+    """Score ``out/model.pt`` in each of :data:`SCORINGS`.
 
     Returns:
-        ``{pipeline: {"metrics": mean APs, "CD": mean CD (1e-3 m^2) or None}}``.
+        ``{scoring: {"metrics": mean APs, "CD": mean CD (1e-3 m^2) or None, "frames"}}``.
     """
     from cass.evaluation.evaluator import evaluate
     from cass.evaluation.io import load_results
@@ -115,9 +121,11 @@ def score_row(out: Path, data: str, split: str, limit: int | None, device: str) 
     model = out / "model.pt"
     digest = _digest(model)
     estimator = Estimator.from_checkpoint(model, device=device, end_network=True)
-    segmenter = make_segmenter("gt", str(estimator.device))
+    pipelines = {"paper": Pipeline.paper(), "default": Pipeline()}
     scores = {}
-    for name, pipeline in (("paper", Pipeline.paper()), ("default", Pipeline())):
+    for name, (_, segmenter_name, pipeline_name) in SCORINGS.items():
+        segmenter = make_segmenter(segmenter_name, str(estimator.device))
+        pipeline = pipelines[pipeline_name]
         folder = out / f"score_{name}"
         stamp = folder / "model.sha"
         stale = stamp.is_file() and stamp.read_text() != digest
@@ -146,16 +154,16 @@ def score_row(out: Path, data: str, split: str, limit: int | None, device: str) 
 
 
 def table(rows: dict[str, dict], times: dict[str, float]) -> str:
-    """The Markdown table of every scored row and pipeline."""
-    head = ["row", "pipeline", *METRICS, "CD", "train h"]
+    """The Markdown table of every scored row and scoring."""
+    head = ["row", "masks, pipeline", *METRICS, "CD", "train h"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * 2 + "---:|" * (len(head) - 2)]
     for row, scores in rows.items():
-        for name in PIPELINES:
+        for name, (label, _, _) in SCORINGS.items():
             s = scores[name]
             aps = [f"{s['metrics'][m]:.1f}" for m in METRICS]
             cd = "" if s["CD"] is None else f"{s['CD']:.2f}"
             hours = f"{times.get(row, 0.0) / 3600:.2f}"
-            lines.append("| " + " | ".join([ROWS[row][0], name, *aps, cd, hours]) + " |")
+            lines.append("| " + " | ".join([ROWS[row][0], label, *aps, cd, hours]) + " |")
     return "\n".join(lines) + "\n"
 
 

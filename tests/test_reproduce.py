@@ -36,15 +36,15 @@ def test_every_row_is_the_config_plus_its_override_and_resumes(tmp_path, capsys)
     assert len(capsys.readouterr().out.strip().splitlines()) == len(reproduce.ROWS)
 
 
-def test_table_has_every_metric_of_every_row_and_pipeline():
+def test_table_has_every_metric_of_every_row_and_scoring():
     aps = {m: float(i) for i, m in enumerate(reproduce.METRICS)}
-    scores = {p: {"metrics": aps, "CD": 0.5, "frames": 3} for p in reproduce.PIPELINES}
+    scores = {p: {"metrics": aps, "CD": 0.5, "frames": 3} for p in reproduce.SCORINGS}
     text = reproduce.table({"full": scores, "nocs": {**scores}}, {"full": 7200.0})
     lines = text.strip().splitlines()
-    assert len(lines) == 2 + 4 and "IoU50" in lines[0] and "10deg10cm" in lines[0]
-    assert lines[2].startswith("| CASS (full) | paper | 0.0 | 1.0") and lines[2].endswith(
-        "| 2.00 |"
-    )
+    assert len(lines) == 2 + 2 * 3 and "IoU50" in lines[0] and "10deg10cm" in lines[0]
+    assert "| builtin segmenter, default |" in lines[4]  # the user's path beside GT masks
+    assert lines[2].startswith("| CASS (full) | GT masks, paper protocol | 0.0 | 1.0")
+    assert lines[2].endswith("| 2.00 |")
 
 
 def test_training_time_is_read_from_the_runs_own_log(tmp_path):
