@@ -7,8 +7,8 @@ against the models code of another git revision, timed in one process.
 Test-split frames are generated with at least ``--objects`` objects; the estimator's
 batch of each (ground-truth masks, the first ``--objects`` objects) is captured where it
 enters the network (``Estimator.forward_votes``). With ``--baseline`` a second copy of the
-X
-class of the same name: the same weights, the old computation). Every repetition times
+network runs the ``src/cass/models/`` files of that revision (each of its modules takes the
+baseline's class of the same name: the same weights, the old computation). Every repetition times
 each variant once on every frame batch (all objects batched) and on every object alone
 (batch 1), alternating which variant goes first, so that a machine whose load changes
 slows both alike; medians over the repetitions after one warm-up, and their ratio. The
@@ -42,7 +42,7 @@ MODELS = "src/cass/models"
 
 
 def estimator_batches(est: Estimator, frames: int, objects: int) -> list[dict]:
-    """The batches ``est`` gives ``net.predict`` on ``frames`` generated test frames."""
+    """The batches ``est`` gives its network on ``frames`` generated test frames."""
     batches: list[dict] = []
     forward = est.forward_votes
 
