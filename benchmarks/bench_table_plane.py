@@ -6,7 +6,7 @@ every triple scored on every point, or against another git revision's fit.
 
 On each frame the plane is fitted around the ground-truth masks twice, each three times in
 turn (the fastest of the three is its time): with the default ``score_points``, and as the
-reference either with every ring point (``score_points=max_points``) or, with
+reference either with every ring point scored (``score_points=sys.maxsize``) or, with
 ``--baseline``, by ``fit_table_plane`` of ``src/cass/inference/table.py`` at that revision.
 Printed: the median time of each, their median ratio, and how far the two planes lie apart
 (the angle between the normals, the difference of the offsets).
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import inspect
 import subprocess
 import sys
 import time
@@ -31,7 +30,6 @@ from cass.threads import set_threads
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE = "src/cass/inference/table.py"
-MAX_POINTS = inspect.signature(fit_table_plane).parameters["max_points"].default
 
 
 def _fastest(fn, repeats: int = 3):
@@ -79,7 +77,7 @@ def main() -> None:
         if args.baseline:
             t_all, reference = _fastest(partial(old_fit, record.depth, record.intrinsics.K, masks))
         else:
-            t_all, reference = _fastest(partial(fit, score_points=MAX_POINTS))
+            t_all, reference = _fastest(partial(fit, score_points=sys.maxsize))
         t_sub, plane = _fastest(fit)
         times["all"].append(t_all)
         times["subset"].append(t_sub)

@@ -10,6 +10,7 @@ from cass.datasets.reader import NocsDataset
 from cass.inference.estimator import Estimator
 from cass.inference.segmenters import BuiltinFrameSegmenter, GtSegmenter
 from cass.pretrained import model_path, segmenter_path
+from cass.segmentation.category_net import CategoryNetConfig
 
 
 @pytest.fixture(scope="module")
@@ -56,8 +57,6 @@ def test_bundled_segmenter_is_what_the_documented_command_trains():
     category = shipped["category"]
     assert category["net"]["width"] == cfg["category"]["width"]
     assert category["net"]["points"] == cfg["category"]["points"]
-    from cass.segmentation.category_net import CategoryNetConfig
-
     assert CategoryNetConfig.from_dict(category["net"]).table == cfg["category"]["table"]
     assert category["prob_weight"] == cfg["category"]["prob_weight"]
     assert category["peak_weight"] == cfg["category"]["peak_weight"]

@@ -16,7 +16,7 @@ With ``table`` (``category.table`` of ``cass train-segmenter``; off by default),
 also carries its height above the supporting table, a plane fitted to the depth around all
 the frame's candidates (:func:`cass.inference.table.fit_table_plane`), and whether a plane
 was found. A bottle whose lower half is hidden behind another object still reaches higher
-above the table than a can: measured on val, more objects were named right, for about 9 ms
+above the table than a can: measured on val, more objects were named right, for about 3 ms
 more per frame (docs/results.md, Design choices).
 """
 
@@ -163,7 +163,7 @@ def table_heights(
     ``points`` ``[(P_j, 3)]``, or of None when no plane holds."""
     from cass.inference.table import fit_table_plane
 
-    plane = fit_table_plane(depth, K, list(masks)) if len(masks) else None
+    plane = fit_table_plane(depth, K, list(masks))
     return [None if plane is None else plane.height(p) for p in points]
 
 
