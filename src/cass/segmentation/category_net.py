@@ -16,7 +16,7 @@ With ``table`` (``category.table`` of ``cass train-segmenter``; off by default),
 also carries its height above the supporting table, a plane fitted to the depth around all
 the frame's candidates (:func:`cass.inference.table.fit_table_plane`), and whether a plane
 was found. A bottle whose lower half is hidden behind another object still reaches higher
-above the table than a can: measured on val, more objects were named right, for about 3 ms
+above the table than a can: measured on val, more objects were named right, for 2 to 5 ms
 more per frame (docs/results.md, Design choices).
 """
 
